@@ -52,6 +52,7 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     k = args.slots
     dinkelbach(channels(rng, 2, 20), P, P, NOISE, solver="pymanopt")  # import / first-call cost
+    dinkelbach(channels(rng, 2, 20), P, P, NOISE)  # numba: compile or load the cached kernel
     print(f"{'N':>4} {'mode':>5} {'pymanopt ms':>12} {'batched ms':>11} {'speed-up':>9} {'min dB':>10} {'max dB':>10}"
           "   (per slot)")
     for n in (20, 40, 100):

@@ -191,15 +191,16 @@ def test_warm_start_shape_and_bad_inputs():
 
 
 def test_best_phase_closed_form_matches_dense_search():
-    from risjam.baselines.dinkelbach import _best_phase
+    from risjam.baselines.dinkelbach_kernel import best_phase
 
     rng = np.random.default_rng(11)
     p1, q1 = _cn(rng, (200,)) * 2, _cn(rng, (200,)) * 2
     p0 = np.abs(p1) + rng.uniform(0, 1, 200)
     q0 = np.abs(q1) + 10.0 ** rng.uniform(-9, 0, 200)  # includes near-nulls of the denominator
-    z, val = _best_phase(p0, p1, q0, q1)
+    z, val = (np.array(x) for x in zip(*(best_phase(*args) for args in zip(p0, p1, q0, q1))))
     np.testing.assert_allclose(np.abs(z), 1.0, rtol=1e-12)
-    np.testing.assert_allclose(val, (p0 + np.real(p1 * z)) / (q0 + np.real(q1 * z)), rtol=1e-9)
+    # the denominator can be 1e-9 of its terms, so recomputing it in another order costs ~1e-16/1e-9 relative
+    np.testing.assert_allclose(val, (p0 + np.real(p1 * z)) / (q0 + np.real(q1 * z)), rtol=1e-6)
     phi = np.linspace(-np.pi, np.pi, 20001)
     e = np.exp(1j * phi)
     dense = (p0[:, None] + np.real(p1[:, None] * e)) / (q0[:, None] + np.real(q1[:, None] * e))

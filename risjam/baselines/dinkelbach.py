@@ -24,7 +24,7 @@ G = conj(a) alpha - lambda conj(b) beta, alpha = h_BU + a^T v, beta = h_JU + b^T
 v_n = G_n/|G_n| (up to at most two entries, the rank of the negative part of the Hessian). Hence
 v = e^{j phi} exp(j angle(conj(a) - w conj(b)))
 with w = lambda beta/alpha and phi = arg alpha: three real parameters. For given w the best phi is closed-form
-(``_best_phase``); a fixed grid over w gives cheap global starting points (``family_point``).
+(``dinkelbach_kernel.best_phase``); a fixed grid over w gives cheap global starting points (``family_point``).
 
 Every slot's problem is rescaled to O(1) magnitudes first (f and g are divided by their largest attainable values,
 which leaves the argmax unchanged); the raw amplitudes are 1e-5..1e-8 and sigma^2 ~ 1e-20 W.
@@ -143,41 +143,12 @@ _GRID_PSI = np.linspace(-np.pi, np.pi, 6, endpoint=False)
 _GRID_W = np.unique(np.concatenate([[0.0 + 0j], (_GRID_R[1:, None] * np.exp(1j * _GRID_PSI)).ravel()]))
 
 
-def _best_phase(p0, p1, q0, q1):
-    """argmax_phi (p0 + Re(p1 z)) / (q0 + Re(q1 z)), z = e^{j phi}, q0 > |q1|: the two stationary points in closed form.
-
-    d/dphi = 0  <=>  Re(j (q0 p1 - p0 q1) z) = -Im(conj(p1) q1), since Re(j P) Re(Q) - Re(P) Re(j Q) = Im(conj(P) Q).
-    """
-    k = q0 * p1 - p0 * q1
-    m = np.imag(np.conj(p1) * q1)
-    ka = np.abs(k)
-    ang = np.arcsin(np.clip(m / np.where(ka > 0, ka, 1.0), -1.0, 1.0))
-    kap = np.angle(k)
-    z1, z2 = np.exp(1j * (ang - kap)), np.exp(1j * (np.pi - ang - kap))
-    r1 = (p0 + np.real(p1 * z1)) / (q0 + np.real(q1 * z1))
-    r2 = (p0 + np.real(p1 * z2)) / (q0 + np.real(q1 * z2))
-    return np.where(r1 >= r2, z1, z2), np.maximum(r1, r2)
-
-
-def _family(pr: _Problem, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stationary-family directions u = exp(j angle(conj(a) - w conj(b))) (M, G, N), best global phase z (M, G)
-    and the ratio (M, G) of z u, for each row and each w (M, G)."""
-    u = np.conj(pr.a)[:, None, :] - w[..., None] * np.conj(pr.b)[:, None, :]
-    mag = np.abs(u)
-    u /= np.where(mag > 0, mag, 1.0)
-    u[mag == 0] = 1.0
-    ab = np.matmul(u, np.stack([pr.a, pr.b], axis=-1))  # (M, G, 2): a^T u, b^T u
-    A, B = ab[..., 0], ab[..., 1]
-    c, d, s = pr.c[:, None], pr.d[:, None], pr.s[:, None]
-    z, val = _best_phase(np.abs(c) ** 2 + np.abs(A) ** 2, 2 * np.conj(c) * A,
-                         np.abs(d) ** 2 + np.abs(B) ** 2 + s, 2 * np.conj(d) * B)
-    return u, z, val
-
-
 def family_point(pr: _Problem, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Best member of the stationary family for each row and each w (M, G): v (M, G, N) and its ratio (M, G)."""
-    u, z, val = _family(pr, w)
-    return z[..., None] * u, val
+    from risjam.baselines.dinkelbach_kernel import family_points
+
+    w = np.ascontiguousarray(np.broadcast_to(np.asarray(w, dtype=np.complex128), (pr.a.shape[0], np.shape(w)[-1])))
+    return family_points(pr.a, pr.b, pr.c, pr.d, pr.s, w)
 
 
 def _warm(pr: _Problem, theta0: np.ndarray | None) -> np.ndarray | None:
@@ -198,7 +169,7 @@ def _cophase(pr: _Problem) -> np.ndarray:
 def _solve_fast(
     pr: _Problem, theta0: np.ndarray | None, tol: float, max_iter: int, n_grid_starts: int = 3
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Dinkelbach-Newton with per-step lambda refresh (see the module docstring), vectorised over (row, start) pairs.
+    """Dinkelbach-Newton with per-step lambda refresh (see the module docstring), one compiled loop per (row, start).
 
     Starts: the warm start theta0 (if given), the n_grid_starts best members of the stationary family on the fixed
     w grid, BS co-phasing, the Dinkelbach-gradient step from the RIS-absent point and jammer anti-phasing. A pair stops
@@ -207,116 +178,13 @@ def _solve_fast(
     1e-7..1e-2 dB). Returns v (M, N) of the best pair per row, lambdas (L, M) (per-row best normalised ratio after
     each step, non-decreasing) and iterations (M,).
     """
-    m, n = pr.a.shape
+    from risjam.baselines.dinkelbach_kernel import solve_rows  # numba: compiled (and cached) on first use
+
     warm = _warm(pr, theta0)
-    starts = [] if warm is None else [warm]
-    u, z, val = _family(pr, np.broadcast_to(_GRID_W, (m, _GRID_W.size)))
-    top = np.argsort(-val, axis=1)[:, :n_grid_starts]
-    rows = np.arange(m)
-    for k in range(n_grid_starts):
-        starts.append(z[rows, top[:, k], None] * u[rows, top[:, k]])
-    starts.append(_cophase(pr))
-    lam0 = np.abs(pr.c) ** 2 / (np.abs(pr.d) ** 2 + pr.s)
-    # the Dinkelbach-gradient step from the "RIS absent" point and anti-phasing every reflected jammer path
-    starts.append(np.exp(1j * np.angle(np.conj(pr.a) * pr.c[:, None] - (lam0 * pr.d)[:, None] * np.conj(pr.b))))
-    starts.append(np.exp(1j * (np.angle(pr.d)[:, None] + np.pi - np.angle(pr.b))))
-    kk = len(starts)
-    v = np.stack(starts, axis=1).reshape(m * kk, n)
-    row = np.repeat(np.arange(m), kk)
-    a, b, c, d, s = pr.a[row], pr.b[row], pr.c[row], pr.d[row], pr.s[row]
-    bn2 = np.sum(b.real**2 + b.imag**2, axis=-1)
-    al = c + np.sum(a * v, -1)
-    be = d + np.sum(b * v, -1)
-    gam = (al.real**2 + al.imag**2) / (be.real**2 + be.imag**2 + s)
-    mu = np.full(m * kk, 1e-3)
-    iters = np.zeros(m * kk, dtype=np.int64)
-    hist = [gam.reshape(m, kk).max(1)]
-    act = np.arange(m * kk)
-    eye4 = np.eye(4)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for _ in range(max_iter):
-            va, aa, ba, sa = v[act], a[act], b[act], s[act]
-            ala, bea, ga = al[act], be[act], gam[act]
-            f = ala.real**2 + ala.imag**2
-            g = bea.real**2 + bea.imag**2 + sa
-            p, q = aa * va, ba * va
-            cap, cbq = np.conj(ala)[:, None] * p, np.conj(bea)[:, None] * q
-            lg = ga[:, None]
-            grad = -2 * cap.imag + 2 * lg * cbq.imag
-            dg = -2 * cap.real + 2 * lg * cbq.real
-            sc = np.max(np.abs(dg), -1) + 2 * np.sum(p.real**2 + p.imag**2, -1)
-            dsh = dg - (mu[act] * sc)[:, None]
-            dinv = 1.0 / dsh
-            u = np.stack([p.real, p.imag, q.real, q.imag], axis=-1)  # (P, N, 4)
-            cm = np.zeros((act.size, 4, 4))
-            cm[:, 0, 0] = cm[:, 1, 1] = 2.0
-            cm[:, 2, 2] = cm[:, 3, 3] = -2.0 * ga
-            ud = u * dinv[..., None]
-            wm = np.einsum("pni,pnj->pij", u, ud)
-            y = dinv * grad
-            uty = np.einsum("pni,pn->pi", u, y)
-            core = eye4 + cm @ wm
-            rhs = (cm @ uty[..., None])
-            core = np.where(np.isfinite(core), core, 0.0)
-            rhs = np.where(np.isfinite(rhs), rhs, 0.0)
-            try:
-                z = np.linalg.solve(core, rhs)[..., 0]
-            except np.linalg.LinAlgError:
-                z = (np.linalg.pinv(core) @ rhs)[..., 0]
-            dth = -(y - np.einsum("pni,pi->pn", ud, z))
-            dth = np.where(np.isfinite(dth), dth, 0.0)
-            big = np.max(np.abs(dth), -1)
-            dth *= np.minimum(1.0, (np.pi / 2) / np.where(big > 0, big, 1.0))[:, None]
-            vn = va * np.exp(1j * dth)
-            gw = np.conj(aa) * ala[:, None] - (ga * bea)[:, None] * np.conj(ba) + (ga * bn2[act])[:, None] * va
-            mg = np.abs(gw)
-            vm = np.where(mg > 0, gw / np.where(mg > 0, mg, 1.0), va)
-            aln = c[act] + np.sum(aa * vn, -1)
-            ben = d[act] + np.sum(ba * vn, -1)
-            gn = (aln.real**2 + aln.imag**2) / (ben.real**2 + ben.imag**2 + sa)
-            gf = np.conj(aa) * aln[:, None] - (gn * ben)[:, None] * np.conj(ba)
-            mf = np.abs(gf)
-            vf = np.where(mf > 0, gf / np.where(mf > 0, mf, 1.0), va)
-            # second-order correction: minimum-norm phase change that cancels the linearised jammer term at vn
-            qn = ba * vn
-            jr, ji = -qn.imag, qn.real
-            m11, m12, m22 = np.sum(jr * jr, -1), np.sum(jr * ji, -1), np.sum(ji * ji, -1)
-            det = m11 * m22 - m12**2
-            det = np.where(det > 0, det, np.inf)
-            y1 = (m22 * ben.real - m12 * ben.imag) / det
-            y2 = (m11 * ben.imag - m12 * ben.real) / det
-            d2 = -(jr * y1[:, None] + ji * y2[:, None])
-            b2 = np.max(np.abs(d2), -1)
-            d2 *= np.minimum(1.0, (np.pi / 2) / np.where(b2 > 0, b2, 1.0))[:, None]
-            vs = vn * np.exp(1j * d2)
-            cand = np.stack([vn, vm, vf, vs], 1)
-            alc = c[act][:, None] + np.einsum("pn,pkn->pk", aa, cand)
-            bec = d[act][:, None] + np.einsum("pn,pkn->pk", ba, cand)
-            gc = (alc.real**2 + alc.imag**2) / (bec.real**2 + bec.imag**2 + sa[:, None])
-            gc = np.where(np.isfinite(gc), gc, -np.inf)
-            pick = np.argmax(gc, -1)
-            gbest = gc[np.arange(act.size), pick]
-            upd = gbest > ga
-            newton = upd & ((pick == 0) | (pick == 3))
-            sel = np.where(upd)[0]
-            ia = act[sel]
-            v[ia] = cand[sel, pick[sel]]
-            al[ia] = alc[sel, pick[sel]]
-            be[ia] = bec[sel, pick[sel]]
-            gam[ia] = gbest[sel]
-            iters[ia] += 1
-            mua = mu[act]
-            mu_up = np.minimum(np.maximum(mua * 10, 1e-6), 1e3)
-            mu[act] = np.where(newton, np.where(mua < 1e-9, 0.0, mua * 0.1), mu_up)
-            done = (~upd) | (gbest - ga <= 1e-15 * ga) | (newton & (big <= tol))
-            hist.append(gam.reshape(m, kk).max(1))
-            act = act[~done]
-            if act.size == 0:
-                break
-    gk = gam.reshape(m, kk)
-    best = np.argmax(gk, 1)
-    idx = np.arange(m) * kk + best
-    return v[idx], np.stack(hist), iters[idx]
+    warm = np.empty((0, pr.n), dtype=np.complex128) if warm is None else np.ascontiguousarray(warm)
+    return solve_rows(np.ascontiguousarray(pr.a), np.ascontiguousarray(pr.b), np.ascontiguousarray(pr.c),
+                      np.ascontiguousarray(pr.d), np.ascontiguousarray(pr.s, dtype=np.float64), warm, _GRID_W,
+                      n_grid_starts, float(tol), int(max_iter))
 
 
 def _solve_pymanopt_one(
