@@ -5,7 +5,9 @@ Channels are Rician with the paper's magnitudes (rho = -30 dB, distances 50-300 
 P_t = P_J = 1 W, sigma^2 = -169 dBm). Three modes of the batched solver, each against pymanopt on the same slots:
 "traj" solves K slots of a slowly varying channel (h = cos(t) h0 + sin(t) h1, t = 0.02 k, as along a UAV trajectory)
 one by one, each warm-started from the previous slot's phases (as inside training); "B=1" solves K independent random
-slots one by one (cold); "B=64" solves the same random slots 64 per call (as at test time). dB = batched - pymanopt.
+slots one by one (cold); "B=64" solves the same random slots 64 per call (as at test time). The batched solver is
+timed through optimal_phases (what training calls every slot), pymanopt through dinkelbach(solver="pymanopt").
+dB = batched - pymanopt, the SINR of eq. (snrsnr) at each solver's phases.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import time
 
 import numpy as np
 
-from risjam.baselines.dinkelbach import dinkelbach
+from risjam.baselines.dinkelbach import dinkelbach, optimal_phases, sinr
 
 RHO, P, NOISE = 1e-3, 1.0, 10 ** (-16.9 - 3)
 
@@ -65,23 +67,24 @@ def main() -> None:
         def warm_seq(c=traj):
             theta, out = None, []
             for i in range(k):
-                res = dinkelbach({key: val[i] for key, val in c.items()}, P, P, NOISE, theta0=theta)
-                theta = res.theta
-                out.append(res.sinr)
+                theta = optimal_phases({key: val[i] for key, val in c.items()}, P, P, NOISE, theta0=theta)
+                out.append(theta)
             return np.array(out)
 
         def cold_seq(c=ch):
-            return np.array([dinkelbach({key: val[i] for key, val in c.items()}, P, P, NOISE).sinr for i in range(k)])
+            return np.array([optimal_phases({key: val[i] for key, val in c.items()}, P, P, NOISE) for i in range(k)])
 
         def batched64(c=ch):
-            return np.concatenate([dinkelbach({key: val[lo:lo + 64] for key, val in c.items()}, P, P, NOISE).sinr
+            return np.concatenate([optimal_phases({key: val[lo:lo + 64] for key, val in c.items()}, P, P, NOISE)
                                    for lo in range(0, k, 64)])
 
         ref_r, t_ref_r = _timed(lambda: dinkelbach(ch, P, P, NOISE, solver="pymanopt").sinr)
         ref_t, t_ref_t = _timed(lambda: dinkelbach(traj, P, P, NOISE, solver="pymanopt").sinr)
-        for mode, fn, ref, t_ref in (("traj", warm_seq, ref_t, t_ref_t), ("B=1", cold_seq, ref_r, t_ref_r),
-                                     ("B=64", batched64, ref_r, t_ref_r)):
-            fast, t_fast = _timed(fn)
+        modes = (("traj", warm_seq, ref_t, t_ref_t, traj), ("B=1", cold_seq, ref_r, t_ref_r, ch),
+                 ("B=64", batched64, ref_r, t_ref_r, ch))
+        for mode, fn, ref, t_ref, c in modes:
+            theta, t_fast = _timed(fn)
+            fast = sinr(c, theta, P, P, NOISE)
             diff = 10 * np.log10(fast / ref)
             print(f"{n:>4} {mode:>5} {t_ref / k * 1e3:>12.2f} {t_fast / k * 1e3:>11.3f} {t_ref / t_fast:>9.1f} "
                   f"{diff.min():>10.2e} {diff.max():>10.2e}")

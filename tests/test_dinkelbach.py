@@ -244,3 +244,83 @@ def test_warm_start_along_trajectory_matches_cold():
         cold = dinkelbach(ch, P_T, P_J, NOISE)
         assert _db(warm.sinr) >= _db(cold.sinr) - 1e-6
         theta = warm.theta
+
+
+def test_jammer_null_ridge_matches_reference():
+    """Next to the RIS the jammer can be nulled (85-110 dB SINR on a ridge of width ~sqrt(sigma^2)): the batched
+    solver must reach pymanopt's optimum there too, and be a local maximum that pymanopt cannot improve."""
+    rng = np.random.default_rng(21)
+    ch = scenario_channels(rng, (300,), 40, ris_gain=5.0)
+    fast = dinkelbach(ch, P_T, P_J, NOISE)
+    ridge = np.flatnonzero(_db(fast.sinr) > 80)
+    assert ridge.size >= 8  # the draw does contain ridge slots
+    # every start converged rather than being cut off by the step cap (a first-order crawl along the ridge takes
+    # 60-200 steps for the winning start alone, and still lags by up to 1e-3 dB when cut off)
+    assert fast.lambdas.shape[0] - 1 < 200
+    assert np.all(fast.iterations[ridge] < 100)
+    sub = _slot(ch, ridge[:12])
+    ref = dinkelbach(sub, P_T, P_J, NOISE, solver="pymanopt")
+    mine = _db(fast.sinr[ridge[:12]])
+    assert np.all(mine >= _db(ref.sinr) - 1e-3)
+    polished = dinkelbach(sub, P_T, P_J, NOISE, solver="pymanopt", theta0=fast.theta[ridge[:12]])
+    assert np.all(_db(polished.sinr) <= mine + 1e-6)
+
+
+def _hessian_parts(rng: np.random.Generator, n: int):
+    dg = rng.normal(size=n) * 3
+    u = rng.normal(size=(n, 4))
+    cm = np.array([2.0, 2.0, -2.0 * 7.5, -2.0 * 7.5])
+    return dg, u, cm, np.diag(dg) + (u * cm) @ u.T
+
+
+def test_kernel_linear_algebra_against_dense():
+    """The O(N) Woodbury solve, inertia count and top eigenvector against dense numpy linear algebra."""
+    from risjam.baselines import dinkelbach_kernel as kern
+
+    rng = np.random.default_rng(22)
+    for n in (5, 20, 60):
+        for _ in range(5):
+            dg, u, cm, h = _hessian_parts(rng, n)
+            r = rng.normal(size=n)
+            out = np.empty(n)
+            kern._woodbury(dg, u, cm, r, out, np.empty(n))
+            np.testing.assert_allclose(out, np.linalg.solve(h, r), rtol=1e-8, atol=1e-10)
+            ev, vec = np.linalg.eigh(h)
+            assert kern._n_positive(dg, u, cm) == int(np.sum(ev > 0))
+            if ev[-1] > 0:
+                e = np.empty(n)
+                assert kern._top_eigvec(dg, u, cm, float(np.abs(ev).max() * 2), e)
+                cos = abs(e @ vec[:, -1]) / np.linalg.norm(e)
+                assert cos > 1 - 1e-6
+
+
+def test_null_projection_reaches_target():
+    """Gauss-Newton projection onto beta = target: exact to rounding for a reachable target, step at most pi/2."""
+    from risjam.baselines import dinkelbach_kernel as kern
+
+    rng = np.random.default_rng(23)
+    n = 30
+    b = _cn(rng, (n,)) / n
+    v = np.exp(1j * rng.uniform(-np.pi, np.pi, n))
+    d = -np.sum(b * v) + 0.01 * _cn(rng, ())  # beta(v) = 0.01 scale: near the null
+    for target in (0j, 0.003 + 0.002j):
+        out = np.empty(n, complex)
+        kern._null_jammer(b, d, target, v, out, np.empty(n), 6)
+        np.testing.assert_allclose(np.abs(out), 1.0, rtol=1e-13)
+        assert abs(d + np.sum(b * out) - target) < 1e-12
+        assert np.max(np.abs(np.angle(out / v))) < np.pi / 2
+
+
+def test_normalised_problem_is_the_sinr():
+    """gamma of the normalised problem times its scale equals eq. (snrsnr) evaluated on the raw channels."""
+    from risjam.baselines.dinkelbach import _normalise
+
+    rng = np.random.default_rng(24)
+    ch = scenario_channels(rng, (4, 3), 16)
+    th = rng.uniform(-np.pi, np.pi, (4, 3, 16))
+    for p_j in (P_J, 0.0):
+        pr = _normalise(ch, P_T, p_j, NOISE)
+        v = np.exp(1j * th.reshape(-1, 16))
+        gam = abs(pr.c + np.sum(pr.a * v, -1)) ** 2 / (abs(pr.d + np.sum(pr.b * v, -1)) ** 2 + pr.s)
+        np.testing.assert_allclose((gam * pr.ratio_scale).reshape(4, 3), _direct_sinr(ch, th, p_j=p_j), rtol=1e-10)
+        assert np.all(gam <= 1 / pr.s + 1e-12)  # O(1) magnitudes: |alpha| <= 1 after scaling

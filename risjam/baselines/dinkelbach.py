@@ -11,13 +11,15 @@ Dinkelbach's method iterates lambda_{k+1} = f(v_k)/g(v_k), v_{k+1} = argmax_v f(
 * ``solver="pymanopt"`` (reference): every inner problem is the unit-modulus quadratic program
   max vbar^H (A - lambda B) vbar on ComplexCircle(N+1), vbar = [v; 1] (the auxiliary entry turns the affine terms and
   sigma^2 into quadratic ones), solved by Riemannian trust regions with analytic gradient and Hessian.
-* ``solver="batched"`` (default, used at every training slot): Dinkelbach with lambda refreshed after every inner
-  step (lambda_k = gamma(v_k)), vectorised over rows and a few starting points, each row/start computed only while
-  it is still active. Each step keeps the best of four candidates for F_k = f - lambda_k g (any F_k > 0 means
-  gamma grows, so the lambda sequence is non-decreasing): a Levenberg-Marquardt-damped Newton step on theta (exact
-  Hessian, O(N) by Woodbury), the same step followed by a second-order correction that re-cancels the linearised
-  jammer term (it follows the curved jammer-null ridge of the 85-97 dB regime), the MM ascent step, and the
-  stationary-family projection v = exp(j angle(conj(a) alpha - lambda conj(b) beta)).
+* ``solver="batched"`` (default, used at every training slot; compiled in ``dinkelbach_kernel``): Dinkelbach with
+  lambda refreshed after every inner step (lambda_k = gamma(v_k)), over a few starting points per slot. Each step
+  keeps the best of several candidates for F_k = f - lambda_k g (any F_k > 0 means gamma grows, so the lambda
+  sequence is non-decreasing): a Levenberg-Marquardt-damped Newton step on theta (exact Hessian, O(N) by Woodbury),
+  the MM ascent step, the stationary-family projection v = exp(j angle(conj(a) alpha - lambda conj(b) beta)) and,
+  where the jammer is nearly nulled (the 85-110 dB regime next to the RIS, a curved ridge of width ~sqrt(sigma^2)),
+  the Newton point projected by Gauss-Newton back onto the jammer level the step aimed at, and onto the null.
+  A start that stops at a saddle (detected in O(N) by the Hessian's inertia) is moved off along the Hessian's top
+  eigenvector and goes on.
 
 Stationary family: at any stationary point of gamma on the torus, Im(conj(v_n) G_n) = 0 with
 G = conj(a) alpha - lambda conj(b) beta, alpha = h_BU + a^T v, beta = h_JU + b^T v; at a maximiser
@@ -114,32 +116,30 @@ def sinr(
 
 
 def _normalise(channels: Mapping[str, np.ndarray], p_bs_w: float, p_jam_w: float, noise_w: float) -> _Problem:
-    """Rescale f by F0 = max_v f and g by G0 = max_v g (upper bounds by the triangle inequality)."""
+    """Rescale f by F0 = max_v f and g by G0 = max_v g (upper bounds by the triangle inequality); see
+    :func:`risjam.baselines.dinkelbach_kernel.normalise`."""
+    from risjam.baselines.dinkelbach_kernel import normalise
+
     _check_powers(p_bs_w, p_jam_w, noise_w)
+    flat, batch, n = _flat_channels(channels)
+    a, b, c, d, s, scale = normalise(*flat, float(p_bs_w), float(p_jam_w), float(noise_w))
+    return _Problem(a=a, b=b, c=c, d=d, s=s, ratio_scale=scale, batch_shape=batch, n=n)
+
+
+def _flat_channels(channels: Mapping[str, np.ndarray]) -> tuple[tuple[np.ndarray, ...], tuple[int, ...], int]:
+    """The five channel arrays with the batch flattened to M rows (contiguous complex128), the batch shape and N."""
     h_bu, h_ju, h_br, h_jr, h_ru = _channels(channels)
     batch, n = h_ru.shape[:-1], h_ru.shape[-1]
-    a = (np.conj(h_ru) * h_br).reshape(-1, n)
-    b = (np.conj(h_ru) * h_jr).reshape(-1, n) * (p_jam_w > 0)
-    c, d = h_bu.reshape(-1), h_ju.reshape(-1) * (p_jam_w > 0)
-    amp_f = np.abs(c) + np.abs(a).sum(-1)
-    amp_f = np.where(amp_f > 0, amp_f, 1.0)
-    g0 = p_jam_w * (np.abs(d) + np.abs(b).sum(-1)) ** 2 + noise_w
-    amp_g = np.sqrt(g0 / p_jam_w) if p_jam_w > 0 else np.ones_like(g0)
-    return _Problem(
-        a=a / amp_f[:, None],
-        b=b / amp_g[:, None],
-        c=c / amp_f,
-        d=d / amp_g,
-        s=noise_w / g0 if p_jam_w > 0 else np.ones_like(g0),
-        ratio_scale=p_bs_w * amp_f**2 / g0,
-        batch_shape=batch,
-        n=n,
-    )
+    flat = tuple(np.ascontiguousarray(x.reshape(-1)) for x in (h_bu, h_ju)) + tuple(
+        np.ascontiguousarray(x.reshape(-1, n)) for x in (h_br, h_jr, h_ru))
+    return flat, batch, n
 
 
 # fixed 25-point grid over the stationary family v = e^{j phi} exp(j angle(conj(a) - w conj(b))), w = r e^{j psi}
 _GRID_R = np.concatenate([[0.0], np.logspace(-1.0, 1.0, 4)])
 _GRID_PSI = np.linspace(-np.pi, np.pi, 6, endpoint=False)
+N_GRID_STARTS = 3  # best grid members used as starting points
+FAST_TOL, FAST_MAX_ITER = 1e-6, 200  # batched solver: Newton step max |d theta| to stop at, steps per start
 _GRID_W = np.unique(np.concatenate([[0.0 + 0j], (_GRID_R[1:, None] * np.exp(1j * _GRID_PSI)).ravel()]))
 
 
@@ -167,16 +167,15 @@ def _cophase(pr: _Problem) -> np.ndarray:
 
 
 def _solve_fast(
-    pr: _Problem, theta0: np.ndarray | None, tol: float, max_iter: int, n_grid_starts: int = 3
+    pr: _Problem, theta0: np.ndarray | None, tol: float, max_iter: int, n_grid_starts: int = N_GRID_STARTS
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Dinkelbach-Newton with per-step lambda refresh (see the module docstring), one compiled loop per (row, start).
 
     Starts: the warm start theta0 (if given), the n_grid_starts best members of the stationary family on the fixed
-    w grid, BS co-phasing, the Dinkelbach-gradient step from the RIS-absent point and jammer anti-phasing. A pair stops
-    when an accepted Newton step is below tol (max |d theta|), when no candidate improves gamma (relative 1e-15), or
-    after max_iter steps (only rows on a sharp 85-110 dB jammer-null ridge get there; they then lag the reference by
-    1e-7..1e-2 dB). Returns v (M, N) of the best pair per row, lambdas (L, M) (per-row best normalised ratio after
-    each step, non-decreasing) and iterations (M,).
+    w grid, BS co-phasing, the Dinkelbach-gradient step from the RIS-absent point and jammer anti-phasing. A start
+    stops when an accepted Newton step is below tol (max |d theta|) or no candidate improves gamma (relative 1e-15),
+    unless it sits at a saddle, or after max_iter steps. Returns v (M, N) of the best start per row, lambdas (L, M)
+    (per-row best normalised ratio after each step, non-decreasing) and iterations (M,).
     """
     from risjam.baselines.dinkelbach_kernel import solve_rows  # numba: compiled (and cached) on first use
 
@@ -244,7 +243,8 @@ def _solve(channels: Mapping[str, np.ndarray], p_bs_w: float, p_jam_w: float, no
         raise RisjamError(f"solver: unknown Dinkelbach solver {solver!r} (choose one of {', '.join(SOLVERS)})")
     pr = _normalise(channels, p_bs_w, p_jam_w, noise_w)
     if solver == "batched":
-        v, lam, iters = _solve_fast(pr, theta0, 1e-6 if tol is None else tol, 200 if max_iter is None else max_iter)
+        v, lam, iters = _solve_fast(pr, theta0, FAST_TOL if tol is None else tol,
+                                    FAST_MAX_ITER if max_iter is None else max_iter)
     else:
         warm = _warm(pr, theta0)
         starts = _cophase(pr) if warm is None else warm  # warm start if given, else co-phasing with the direct BS path
@@ -298,7 +298,23 @@ def optimal_phases(
 ) -> np.ndarray:
     """SINR-maximising RIS phases theta (batch..., N) in [-pi, pi) under perfect CSI (Baseline 2, eq. snrsnr).
 
-    solver: "batched" (vectorised Dinkelbach-Newton, default) or "pymanopt" (reference, trust regions on
+    solver: "batched" (compiled Dinkelbach-Newton, default) or "pymanopt" (reference, trust regions on
     ComplexCircle(N+1)); theta0: previous slot's phases as a warm start. Unknown solver -> RisjamError.
+    The batched path is one compiled call from the raw channels to the phases (it runs at every training slot).
     """
-    return _solve(channels, p_bs_w, p_jam_w, noise_w, solver, theta0, None, None)[1]  # no diagnostics: every slot
+    if solver != "batched":
+        return _solve(channels, p_bs_w, p_jam_w, noise_w, solver, theta0, None, None)[1]
+    from risjam.baselines.dinkelbach_kernel import optimal_theta
+
+    _check_powers(p_bs_w, p_jam_w, noise_w)
+    flat, batch, n = _flat_channels(channels)
+    if theta0 is None:
+        t0 = np.empty((0, n))
+    else:
+        t0 = np.asarray(theta0, dtype=np.float64)
+        if t0.shape != batch + (n,):
+            raise RisjamError(f"theta0: shape {t0.shape} does not match h_ru {batch + (n,)}")
+        t0 = np.ascontiguousarray(t0.reshape(-1, n))
+    theta = optimal_theta(*flat, float(p_bs_w), float(p_jam_w), float(noise_w), t0, _GRID_W, N_GRID_STARTS,
+                          FAST_TOL, FAST_MAX_ITER)
+    return theta.reshape(batch + (n,))

@@ -1,13 +1,12 @@
 """Compiled core of the batched Baseline-2 solver: Dinkelbach-Newton on one normalised slot at a time (numba).
 
-The algorithm is the one described in :mod:`risjam.baselines.dinkelbach`; this module only runs it without numpy's
-per-call overhead. At B = 1 a vectorised numpy step spends ~2 us per array operation on 20-100 element arrays and
-~60 operations per step, which made the solver only 2-4x faster than pymanopt per slot; written as scalar loops over
-the N elements of one (row, start) pair, a step costs well under a microsecond per element.
+The algorithm is described in :mod:`risjam.baselines.dinkelbach`. It is written as scalar loops over the N elements
+of one (row, start) pair because a vectorised numpy step spent ~2 us per array operation on 20-100 element arrays
+(~60 operations per step) and made the solver only 2-4x faster than pymanopt per slot at B = 1.
 
-All functions work on the normalised problem gamma = |c + a^T v|^2 / (|d + b^T v|^2 + s) of ``_Problem``.
-``error_model="numpy"``: a division by zero gives inf/nan (as under ``np.errstate(ignore)``), which the step
-guards treat exactly as the numpy formulation did.
+All solver functions work on the normalised problem gamma = |c + a^T v|^2 / (|d + b^T v|^2 + s) of ``normalise``.
+Phases move by the Cayley retraction v <- v (1 + j x/2) / (1 - j x/2) (unit modulus, e^{jx} to third order, no
+trigonometry). ``error_model="numpy"``: a division by zero gives inf/nan, which the step guards catch.
 """
 
 from __future__ import annotations
@@ -18,6 +17,10 @@ import numpy as np
 from numba import njit
 
 _HALF_PI = 0.5 * math.pi
+NULL_ITERS = 3  # Gauss-Newton projections per ridge step
+RIDGE_BETA2 = 1e-4  # |beta|^2 below which ridge steps are tried (normalised: the jammer cancelled by > 40 dB)
+MAX_ESCAPES = 4  # saddle escapes per (row, start) pair
+_ESCAPE_STEPS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003, 0.001)  # escape line search: max |d theta| of the trial step
 
 
 @njit(cache=True, error_model="numpy")
@@ -161,34 +164,261 @@ def _unit_or(x, fallback, out) -> None:
 
 
 @njit(cache=True, error_model="numpy")
+def _woodbury(dsh, u, cm, r, out, dinv) -> None:
+    """out = (diag(dsh) + U diag(cm) U^T)^-1 r for U (N, 4), in O(N) by the Woodbury identity.
+
+    (D + U C U^T)^-1 r = y - D^-1 U z with y = D^-1 r and (I + C U^T D^-1 U) z = C U^T y. Non-finite entries of
+    the 4 x 4 system (a zero of D) are set to 0, as the vectorised formulation did. dinv: (N,) scratch.
+    """
+    w00 = w01 = w02 = w03 = w11 = w12 = w13 = w22 = w23 = w33 = 0.0
+    t0 = t1 = t2 = t3 = 0.0
+    for i in range(dsh.size):
+        di = 1.0 / dsh[i]
+        yi = di * r[i]
+        dinv[i] = di
+        out[i] = yi
+        u0, u1, u2, u3 = u[i, 0], u[i, 1], u[i, 2], u[i, 3]
+        t0 += u0 * yi
+        t1 += u1 * yi
+        t2 += u2 * yi
+        t3 += u3 * yi
+        e0, e1, e2 = u0 * di, u1 * di, u2 * di
+        w00 += u0 * e0
+        w01 += u1 * e0
+        w02 += u2 * e0
+        w03 += u3 * e0
+        w11 += u1 * e1
+        w12 += u2 * e1
+        w13 += u3 * e1
+        w22 += u2 * e2
+        w23 += u3 * e2
+        w33 += u3 * u3 * di
+    wm = np.empty((4, 4))
+    wm[0, 0], wm[0, 1], wm[0, 2], wm[0, 3] = w00, w01, w02, w03
+    wm[1, 0], wm[1, 1], wm[1, 2], wm[1, 3] = w01, w11, w12, w13
+    wm[2, 0], wm[2, 1], wm[2, 2], wm[2, 3] = w02, w12, w22, w23
+    wm[3, 0], wm[3, 1], wm[3, 2], wm[3, 3] = w03, w13, w23, w33
+    uty = (t0, t1, t2, t3)
+    core = np.empty((4, 4))
+    rhs = np.empty(4)
+    for r_ in range(4):
+        for col in range(4):
+            val = (1.0 if r_ == col else 0.0) + cm[r_] * wm[r_, col]
+            core[r_, col] = val if math.isfinite(val) else 0.0
+        val = cm[r_] * uty[r_]
+        rhs[r_] = val if math.isfinite(val) else 0.0
+    z = np.empty(4)
+    _solve4(core, rhs, z)
+    for i in range(dsh.size):
+        out[i] -= dinv[i] * (u[i, 0] * z[0] + u[i, 1] * z[1] + u[i, 2] * z[2] + u[i, 3] * z[3])
+
+
+@njit(cache=True, error_model="numpy")
+def _n_positive(dsh, u, cm) -> int:
+    """Number of positive eigenvalues of diag(dsh) + U diag(cm) U^T (cm without zeros), in O(N); -1 if dsh has a zero.
+
+    Haynsworth inertia additivity on K = [[D, U], [U^T, -C^-1]]: n+(K) = n+(D) + n+(-C^-1 - U^T D^-1 U)
+    = n+(-C^-1) + n+(D + U C U^T).
+    """
+    npos = 0
+    sm = np.zeros((4, 4))
+    for r in range(4):
+        sm[r, r] = -1.0 / cm[r]
+        if cm[r] < 0:
+            npos -= 1
+    for i in range(dsh.size):
+        if dsh[i] == 0:
+            return -1
+        if dsh[i] > 0:
+            npos += 1
+        for r in range(4):
+            for col in range(4):
+                sm[r, col] -= u[i, r] * u[i, col] / dsh[i]
+    if not np.all(np.isfinite(sm)):
+        return -1
+    ev = np.linalg.eigvalsh(sm)
+    tiny = 1e-13 * np.max(np.abs(ev))
+    for k in range(4):
+        if ev[k] > tiny:
+            npos += 1
+    return npos
+
+
+@njit(cache=True, error_model="numpy")
+def _top_eigvec(dg, u, cm, hi, out) -> bool:
+    """Eigenvector of H = diag(dg) + U diag(cm) U^T for its largest eigenvalue, known to be in (0, hi]: O(N) per step.
+
+    Bisection on the shift sigma with the inertia count n+(H - sigma I) >= 1 <=> lambda_max > sigma, then two steps of
+    inverse iteration at the bracket's upper end. Returns False if the eigenvalue is not positive after all.
+    """
+    n = dg.size
+    dsh = np.empty(n)
+    dinv = np.empty(n)
+    lo = 0.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        for i in range(n):
+            dsh[i] = dg[i] - mid
+        k = _n_positive(dsh, u, cm)
+        if k < 0:  # mid hit a diagonal entry exactly: nudge
+            mid *= 1.0 + 1e-12
+            for i in range(n):
+                dsh[i] = dg[i] - mid
+            k = _n_positive(dsh, u, cm)
+        if k >= 1:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-4 * hi:
+            break
+    if not lo > 0:
+        return False
+    sigma = hi + 1e-4 * hi
+    for i in range(n):
+        dsh[i] = dg[i] - sigma
+        out[i] = 1.0 + 0.5 * math.sin(1.0 + i)  # generic start vector
+    x = np.empty(n)
+    for _ in range(2):
+        _woodbury(dsh, u, cm, out, x, dinv)
+        nrm = 0.0
+        for i in range(n):
+            nrm = max(nrm, abs(x[i]))
+        if not (nrm > 0 and math.isfinite(nrm)):
+            return False
+        for i in range(n):
+            out[i] = x[i] / nrm
+    return True
+
+
+
+
+@njit(cache=True, error_model="numpy")
+def _escape_saddle(a, b, c, d, s, v, gam, al, be):
+    """If v is a saddle of gamma (not a local maximum), move v along the Hessian's top eigenvector; else leave it.
+
+    At a stationary point Hess gamma = H / g with H = diag(dg) + U C U^T, U = [Re p, Im p, Re q, Im q],
+    C = diag(2, 2, -2 gamma, -2 gamma) (the Hessian of f - gamma g in theta). Its number of positive eigenvalues
+    follows in O(N) (``_n_positive``); only when it is > 0 is the top eigenvector e found (``_top_eigvec``, also O(N)
+    per bisection step). Trial points v exp(j t e), t in _ESCAPE_STEPS (largest first, stopping at the first t that
+    improves), both signs, each also projected back onto the current jammer level; the best is written to v.
+    Returns (gamma, alpha, beta) at v (unchanged if there was no escape). Without this, the ridge steps converge
+    quickly, but often to one of the ridge's saddles, 0.03-0.5 dB below the maximum.
+    """
+    n = a.size
+    if not gam > 0:
+        return gam, al, be
+    cal, cbe = al.conjugate(), be.conjugate()
+    dg = np.empty(n)
+    u = np.empty((n, 4))
+    hi = 0.0
+    for i in range(n):
+        p, q = a[i] * v[i], b[i] * v[i]
+        dg[i] = -2.0 * (cal * p).real + 2.0 * gam * (cbe * q).real
+        u[i, 0], u[i, 1], u[i, 2], u[i, 3] = p.real, p.imag, q.real, q.imag
+        hi = max(hi, dg[i])
+    sp2 = 0.0
+    for i in range(n):
+        sp2 += u[i, 0] * u[i, 0] + u[i, 1] * u[i, 1]
+    hi = max(hi, 0.0) + 2.0 * sp2  # lambda_max(D + 2 P P^T - 2 gamma Q Q^T) <= max D + 2 ||P||_F^2
+    cm = np.array([2.0, 2.0, -2.0 * gam, -2.0 * gam])
+    if _n_positive(dg, u, cm) == 0:
+        return gam, al, be  # a local maximum (or the inertia is unknown: -1 falls through to the eigenvector)
+    e = np.empty(n)
+    if not _top_eigvec(dg, u, cm, hi * (1.0 + 1e-9) + 1e-300, e):
+        return gam, al, be
+    best_g, best_a, best_b = gam, al, be
+    best_v = v.copy()
+    trial = np.empty(n, dtype=np.complex128)
+    proj = np.empty(n, dtype=np.complex128)
+    step = np.empty(n)
+    for t in _ESCAPE_STEPS:
+        for sgn in (1.0, -1.0):
+            for i in range(n):
+                trial[i] = v[i] * _rot(sgn * t * e[i])
+            _null_jammer(b, d, be, trial, proj, step, NULL_ITERS)
+            for pt in (trial, proj):
+                gk, ak, bk = _ratio(a, b, c, d, s, pt)
+                if gk > best_g:
+                    best_g, best_a, best_b = gk, ak, bk
+                    best_v[:] = pt
+        if best_g > gam:
+            break
+    v[:] = best_v
+    return best_g, best_a, best_b
+
+
+
+
+@njit(cache=True, error_model="numpy")
+def _null_jammer(b, d, target, v_in, out, step, iters: int) -> None:
+    """out = v_in moved by up to ``iters`` minimum-norm Gauss-Newton phase steps towards beta = d + b^T v = target.
+
+    beta's Jacobian in theta is the 2 x N real matrix J = [Re(j b v); Im(j b v)]; each step is
+    delta = -J^T (J J^T)^{-1} [Re beta; Im beta] (capped at pi/2), applied by the Cayley retraction. Stops early when
+    |beta| no longer decreases. On the 85-110 dB ridge the null is a curved (N-2)-dimensional set; one step leaves
+    an O(|delta|^2) residual that caps the Newton step length, a few make the projection exact.
+    """
+    n = b.size
+    out[:] = v_in
+    be = d - target
+    for i in range(n):
+        be += b[i] * out[i]
+    for _ in range(iters):
+        m11 = m12 = m22 = 0.0
+        for i in range(n):
+            qn = b[i] * out[i]
+            jr, ji = -qn.imag, qn.real
+            m11 += jr * jr
+            m12 += jr * ji
+            m22 += ji * ji
+        det = m11 * m22 - m12 * m12
+        if not det > 0:
+            return
+        y1 = (m22 * be.real - m12 * be.imag) / det
+        y2 = (m11 * be.imag - m12 * be.real) / det
+        for i in range(n):
+            qn = b[i] * out[i]
+            step[i] = -(-qn.imag * y1 + qn.real * y2)
+        _capped(step, _HALF_PI)
+        bn = d - target
+        for i in range(n):
+            step_v = out[i] * _rot(step[i])
+            bn += b[i] * step_v
+        if not _abs2(bn) < _abs2(be):
+            return
+        for i in range(n):
+            out[i] *= _rot(step[i])
+        be = bn
+
+
+@njit(cache=True, error_model="numpy")
 def _ascend(a, b, c, d, s, bn2, v, tol, max_iter, hist):
     """Run one (row, start) pair to convergence in place on v; hist[t] = gamma after step t (carried forward).
 
-    Each step keeps the best of four candidates (damped Newton, Newton + jammer-null correction, MM ascent,
-    stationary-family projection); see the module docstring of risjam.baselines.dinkelbach. Returns (gamma, steps
-    taken, accepted steps).
+    Each step keeps the best of its candidates: the damped Newton point, the MM ascent point, the stationary-family
+    projection and, where the jammer is nearly nulled, the Newton point projected onto the jammer level it aimed at
+    and onto the null. When the pair stops at a saddle, ``_escape_saddle`` moves it off (at most MAX_ESCAPES
+    times). Returns (gamma, steps taken, accepted steps).
     """
     n = a.size
     gam, al, be = _ratio(a, b, c, d, s, v)
     hist[0] = gam
     mu = 1e-3
     accepted = 0
+    escapes = 0
     t = 0
     p = np.empty(n, dtype=np.complex128)
     q = np.empty(n, dtype=np.complex128)
     grad = np.empty(n)
     dg = np.empty(n)
     dinv = np.empty(n)
-    y = np.empty(n)
+    dsh = np.empty(n)
+    x = np.empty(n)
+    u = np.empty((n, 4))
     dth = np.empty(n)
     d2 = np.empty(n)
-    cand = np.empty((4, n), dtype=np.complex128)
+    cand = np.empty((5, n), dtype=np.complex128)
     work = np.empty(n, dtype=np.complex128)
-    wm = np.empty((4, 4))
-    uty = np.empty(4)
-    core = np.empty((4, 4))
-    rhs = np.empty(4)
-    z = np.empty(4)
     cm = np.empty(4)
     while t < max_iter:
         t += 1
@@ -202,51 +432,17 @@ def _ascend(a, b, c, d, s, bn2, v, tol, max_iter, hist):
             cp, cq = cal * p[i], cbe * q[i]
             grad[i] = -2.0 * cp.imag + 2.0 * gam * cq.imag
             dg[i] = -2.0 * cp.real + 2.0 * gam * cq.real
+            u[i, 0], u[i, 1], u[i, 2], u[i, 3] = p[i].real, p[i].imag, q[i].real, q[i].imag
             maxdg = max(maxdg, abs(dg[i]))
             sp2 += _abs2(p[i])
         shift = mu * (maxdg + 2.0 * sp2)
-        # W = U^T diag(dinv) U and U^T y with U = [Re p, Im p, Re q, Im q] (N, 4), accumulated in scalars
-        w00 = w01 = w02 = w03 = w11 = w12 = w13 = w22 = w23 = w33 = 0.0
-        t0 = t1 = t2 = t3 = 0.0
         for i in range(n):
-            di = 1.0 / (dg[i] - shift)
-            yi = di * grad[i]
-            dinv[i] = di
-            y[i] = yi
-            u0, u1, u2, u3 = p[i].real, p[i].imag, q[i].real, q[i].imag
-            t0 += u0 * yi
-            t1 += u1 * yi
-            t2 += u2 * yi
-            t3 += u3 * yi
-            e0, e1, e2 = u0 * di, u1 * di, u2 * di
-            w00 += u0 * e0
-            w01 += u1 * e0
-            w02 += u2 * e0
-            w03 += u3 * e0
-            w11 += u1 * e1
-            w12 += u2 * e1
-            w13 += u3 * e1
-            w22 += u2 * e2
-            w23 += u3 * e2
-            w33 += u3 * u3 * di
-        wm[0, 0], wm[0, 1], wm[0, 2], wm[0, 3] = w00, w01, w02, w03
-        wm[1, 0], wm[1, 1], wm[1, 2], wm[1, 3] = w01, w11, w12, w13
-        wm[2, 0], wm[2, 1], wm[2, 2], wm[2, 3] = w02, w12, w22, w23
-        wm[3, 0], wm[3, 1], wm[3, 2], wm[3, 3] = w03, w13, w23, w33
-        uty[0], uty[1], uty[2], uty[3] = t0, t1, t2, t3
+            dsh[i] = dg[i] - shift
         cm[0], cm[1], cm[2], cm[3] = 2.0, 2.0, -2.0 * gam, -2.0 * gam
-        for r in range(4):
-            for col in range(4):
-                val = (1.0 if r == col else 0.0) + cm[r] * wm[r, col]
-                core[r, col] = val if math.isfinite(val) else 0.0
-            val = cm[r] * uty[r]
-            rhs[r] = val if math.isfinite(val) else 0.0
-        _solve4(core, rhs, z)
+        _woodbury(dsh, u, cm, grad, x, dinv)
         big = 0.0
         for i in range(n):
-            corr = p[i].real * z[0] + p[i].imag * z[1] + q[i].real * z[2] + q[i].imag * z[3]
-            val = -(y[i] - dinv[i] * corr)
-            dth[i] = val if math.isfinite(val) else 0.0
+            dth[i] = -x[i] if math.isfinite(x[i]) else 0.0
             big = max(big, abs(dth[i]))
         _capped(dth, _HALF_PI)
         for i in range(n):
@@ -262,38 +458,29 @@ def _ascend(a, b, c, d, s, bn2, v, tol, max_iter, hist):
         for i in range(n):
             work[i] = a[i].conjugate() * aln - gbn * b[i].conjugate()
         _unit_or(work, v, cand[2])
-        # second-order correction: minimum-norm phase change cancelling the linearised jammer term at the Newton point
-        m11 = m12 = m22 = 0.0
-        for i in range(n):
-            qn = b[i] * cand[0, i]
-            jr, ji = -qn.imag, qn.real
-            m11 += jr * jr
-            m12 += jr * ji
-            m22 += ji * ji
-        det = m11 * m22 - m12 * m12
-        if not det > 0:
-            det = math.inf
-        y1 = (m22 * ben.real - m12 * ben.imag) / det
-        y2 = (m11 * ben.imag - m12 * ben.real) / det
-        for i in range(n):
-            qn = b[i] * cand[0, i]
-            d2[i] = -(-qn.imag * y1 + qn.real * y2)
-        _capped(d2, _HALF_PI)
-        for i in range(n):
-            cand[3, i] = cand[0, i] * _rot(d2[i])
+        # ridge steps, only where the jammer is nearly nulled: the Newton point projected back onto the linearised
+        # jammer level it aimed at, and onto the null beta = 0 (Gauss-Newton, see _null_jammer)
+        n_cand = 3
+        if _abs2(be) < RIDGE_BETA2:
+            target = be
+            for i in range(n):
+                target += 1j * q[i] * dth[i]
+            _null_jammer(b, d, target, cand[0], cand[3], d2, NULL_ITERS)
+            _null_jammer(b, d, 0j, cand[0], cand[4], d2, NULL_ITERS)
+            n_cand = 5
         # keep the best candidate (first of equals), as the vectorised argmax did
         pick = -1
         gbest = -math.inf
         abest = 0j
         bbest = 0j
-        for k in range(4):
+        for k in range(n_cand):
             gk, ak, bk = _ratio(a, b, c, d, s, cand[k])
             if not math.isfinite(gk):
                 gk = -math.inf
             if gk > gbest or pick < 0:
                 pick, gbest, abest, bbest = k, gk, ak, bk
         upd = gbest > gam
-        newton = upd and (pick == 0 or pick == 3)
+        newton = upd and (pick == 0 or pick >= 3)
         done = (not upd) or (gbest - gam <= 1e-15 * gam) or (newton and big <= tol)
         if upd:
             v[:] = cand[pick]
@@ -303,6 +490,14 @@ def _ascend(a, b, c, d, s, bn2, v, tol, max_iter, hist):
             mu = 0.0 if mu < 1e-9 else mu * 0.1
         else:
             mu = min(max(mu * 10.0, 1e-6), 1e3)
+        if done and escapes < MAX_ESCAPES:
+            escapes += 1
+            g_esc, al_esc, be_esc = _escape_saddle(a, b, c, d, s, v, gam, al, be)
+            if g_esc > gam:  # v was moved off a saddle: go on climbing from there
+                gam, al, be = g_esc, al_esc, be_esc
+                accepted += 1
+                mu = 1e-3
+                done = False
         hist[t] = gam
         if done:
             break
@@ -367,3 +562,64 @@ def solve_rows(a, b, c, d, s, warm, grid_w, n_grid, tol, max_iter):
                 iters[r] = acc
         v_out[r] = starts[best_k]
     return v_out, hist[: used + 1].copy(), iters
+
+
+@njit(cache=True, error_model="numpy")
+def normalise(h_bu, h_ju, h_br, h_jr, h_ru, p_bs_w, p_jam_w, noise_w):
+    """Slot problems in O(1) units: gamma = ratio_scale |c + a^T v|^2 / (|d + b^T v|^2 + s), rows flattened.
+
+    f is divided by F0 = (|h_BU| + sum |a|)^2 >= max_v |alpha|^2 and g by G0 = P_J (|h_JU| + sum |b|)^2 + sigma^2
+    >= max_v g (triangle inequality), which leaves the argmax unchanged; raw amplitudes are 1e-5..1e-8 and
+    sigma^2 ~ 1e-20 W. With P_J = 0 the jammer terms vanish and s = 1. Inputs h_bu, h_ju (M,), h_br, h_jr, h_ru
+    (M, N); returns a, b (M, N), c, d, s, ratio_scale (M,).
+    """
+    m, n = h_ru.shape
+    jam = 1.0 if p_jam_w > 0 else 0.0
+    a = np.empty((m, n), dtype=np.complex128)
+    b = np.empty((m, n), dtype=np.complex128)
+    c = np.empty(m, dtype=np.complex128)
+    d = np.empty(m, dtype=np.complex128)
+    s = np.empty(m)
+    scale = np.empty(m)
+    for r in range(m):
+        amp_f = abs(h_bu[r])
+        amp_b = abs(h_ju[r]) * jam
+        for i in range(n):
+            hr = h_ru[r, i].conjugate()
+            a[r, i] = hr * h_br[r, i]
+            b[r, i] = hr * h_jr[r, i] * jam
+            amp_f += abs(a[r, i])
+            amp_b += abs(b[r, i])
+        if not amp_f > 0:
+            amp_f = 1.0
+        g0 = p_jam_w * amp_b * amp_b + noise_w
+        amp_g = math.sqrt(g0 / p_jam_w) if p_jam_w > 0 else 1.0
+        for i in range(n):
+            a[r, i] /= amp_f
+            b[r, i] /= amp_g
+        c[r] = h_bu[r] / amp_f
+        d[r] = h_ju[r] * jam / amp_g
+        s[r] = noise_w / g0 if p_jam_w > 0 else 1.0
+        scale[r] = p_bs_w * amp_f * amp_f / g0
+    return a, b, c, d, s, scale
+
+
+@njit(cache=True, error_model="numpy")
+def optimal_theta(h_bu, h_ju, h_br, h_jr, h_ru, p_bs_w, p_jam_w, noise_w, theta0, grid_w, n_grid, tol, max_iter):
+    """Channels -> SINR-maximising phases (M, N) in [-pi, pi) in one compiled call (normalise + solve_rows + angle).
+
+    theta0: warm-start phases (M, N), or a (0, N) array for none. The training path: no Python between the raw
+    channels and the phases, which matters at B = 1.
+    """
+    a, b, c, d, s, _ = normalise(h_bu, h_ju, h_br, h_jr, h_ru, p_bs_w, p_jam_w, noise_w)
+    warm = np.empty(theta0.shape, dtype=np.complex128)
+    for r in range(theta0.shape[0]):
+        for i in range(theta0.shape[1]):
+            warm[r, i] = _cis(theta0[r, i])
+    v = solve_rows(a, b, c, d, s, warm, grid_w, n_grid, tol, max_iter)[0]
+    theta = np.empty(v.shape)
+    for r in range(v.shape[0]):
+        for i in range(v.shape[1]):
+            x = _angle(v[r, i])
+            theta[r, i] = -math.pi if x >= math.pi else x
+    return theta
