@@ -51,3 +51,22 @@ def test_robustness_compares_moved_and_nominal_jammer(results):
     assert (moved < nominal).all()  # the fixture penalises the moved jammer
     assert np.isfinite(robust.final_distance).all()
     assert "### robustness" in to_markdown(measure(results))
+
+
+def test_seed_spread_is_mean_and_sd_over_per_seed_values(results):
+    test = pd.read_csv(results / "test_episodes.csv")
+    marks = pd.read_csv(results / "landmarks.csv").set_index("name")
+    nominal = test[(test.jammer_x == marks.loc["jammer", "x"]) & (test.jammer_y == marks.loc["jammer", "y"])]
+    spread = measure(results)["seeds"]
+    g = spread[spread.system == "td3 N=20"].set_index("seed")
+    ref = nominal[(nominal.algo == "td3") & (nominal.n_elements == 20) & (nominal.duration_s == 30.0)]
+    per_seed = ref.groupby("seed").mean_rate.mean()
+    assert len(per_seed) == 2  # the fixture trains two seeds
+    for seed, val in per_seed.items():
+        assert g.loc[str(seed), "mean_rate"] == pytest.approx(val)
+    assert g.loc["mean", "mean_rate"] == pytest.approx(per_seed.mean())
+    assert g.loc["sd", "mean_rate"] == pytest.approx(per_seed.std(ddof=1))
+    single = pd.read_csv(results / "train.csv")
+    single = single[single.seed == 0]
+    from risjam.experiments.claims import seed_spread
+    assert seed_spread(single, nominal).empty  # one seed: no spread to report

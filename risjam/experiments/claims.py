@@ -76,7 +76,32 @@ def measure(results: str | Path) -> dict[str, pd.DataFrame]:
         robust.insert(0, "system", [_label(a, n) for a, n in zip(robust.algo, robust.n_elements)])
         robust["nominal"] = np.isclose(robust.jammer_x, jx) & np.isclose(robust.jammer_y, jy)
         robust["duration_s"] = t_ref
-    return {"training": training, "per_duration": per_t, "trends": trends, "robustness": robust}
+    return {"training": training, "per_duration": per_t, "trends": trends, "robustness": robust,
+            "seeds": seed_spread(train, nominal)}
+
+
+def seed_spread(train: pd.DataFrame, nominal: pd.DataFrame, duration_s: float = 30.0) -> pd.DataFrame:
+    """Spread over training seeds, for systems trained with more than one: one row per seed (its last-100-episode
+    training reward and its policy's mean test rate / finishing distance at T = duration_s), then a "mean" and an
+    "sd" row across the seeds (sample standard deviation). Empty if every system has a single seed."""
+    rows = []
+    test_t = nominal[np.isclose(nominal.duration_s, duration_s)]
+    for (algo, n), g in train.groupby(["algo", "n_elements"], sort=False):
+        if g.seed.nunique() < 2:
+            continue
+        per = []
+        for seed, gs in g.groupby("seed"):
+            last = gs[gs.episode > gs.episode.max() - 100]
+            ts = test_t[(test_t.algo == algo) & (test_t.n_elements == n) & (test_t.seed == seed)]
+            per.append({"system": _label(algo, n), "seed": str(seed), "last100_reward": float(last.episode_reward.mean()),
+                        "mean_rate": float(ts.mean_rate.mean()), "final_distance": float(ts.final_distance.mean())})
+        df = pd.DataFrame(per)
+        num = ["last100_reward", "mean_rate", "final_distance"]
+        rows += per + [{"system": _label(algo, n), "seed": "mean", **df[num].mean().to_dict()},
+                       {"system": _label(algo, n), "seed": "sd", **df[num].std(ddof=1).to_dict()}]
+    out = pd.DataFrame(rows, columns=["system", "seed", "last100_reward", "mean_rate", "final_distance"])
+    out["duration_s"] = duration_s
+    return out
 
 
 def to_markdown(tables: dict[str, pd.DataFrame]) -> str:
