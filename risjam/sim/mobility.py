@@ -38,8 +38,20 @@ def feasible_velocity(v: np.ndarray, sc: Scenario, tol: float = _TOL) -> np.ndar
 
 
 def feasible_scale(v: np.ndarray, a: np.ndarray, sc: Scenario) -> np.ndarray:
-    """Largest s in [0, 1] with V + s·A·δ feasible; v, a: (B, 3) -> (B,)."""
+    """Largest s in [0, 1] with V + s·A·δ feasible; v, a: (B, 3) -> (B,).
+
+    Rows where the full step s = 1 is feasible (most slots) are answered without the roots.
+    """
     w = a * sc.delta
+    out = np.ones(v.shape[0])
+    limited = ~feasible_velocity(v + w, sc)
+    if limited.any():
+        out[limited] = _scale_by_roots(v[limited], w[limited], sc)
+    return out
+
+
+def _scale_by_roots(v: np.ndarray, w: np.ndarray, sc: Scenario) -> np.ndarray:
+    """feasible_scale for rows whose full step is infeasible: the best of {0, 1, boundary roots}; w = A·δ."""
     ww, vw, vv = np.sum(w * w, -1), np.sum(v * w, -1), np.sum(v * v, -1)
     s2 = np.sin(sc.pitch_max_rad) ** 2
     cand = np.concatenate([
