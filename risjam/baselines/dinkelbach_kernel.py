@@ -468,7 +468,7 @@ def _ascend(a, b, c, d, s, bn2, v, tol, max_iter, hist):
             _null_jammer(b, d, target, cand[0], cand[3], d2, NULL_ITERS)
             _null_jammer(b, d, 0j, cand[0], cand[4], d2, NULL_ITERS)
             n_cand = 5
-        # keep the best candidate (first of equals), as the vectorised argmax did
+        # keep the best candidate (the first of equals)
         pick = -1
         gbest = -math.inf
         abest = 0j
