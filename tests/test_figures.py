@@ -276,3 +276,24 @@ def test_render_uses_the_landmark_jammer_as_nominal(tmp_path, monkeypatch):
     monkeypatch.setitem(render_mod.FIGURES, "7", (spy, render_mod.FIGURES["7"][1]))
     render_mod.render(results, tmp_path / "out", "7")
     assert tuple(seen["jammer"]) == NOMINAL
+
+
+def test_test_metric_ci_is_two_stage_over_seeds():
+    """With several training seeds the CI must reflect seed-to-seed spread (not only the pooled episodes), and match a
+    brute-force two-stage bootstrap written as a loop."""
+    rng = np.random.default_rng(5)
+    seeds = np.repeat([0, 1, 2], 200)
+    values = np.array([1.0, 4.0, 1.5])[seeds] + rng.normal(0, 0.05, seeds.size)
+    m, lo, hi = bootstrap_mean_ci(values, groups=seeds)
+    _, plo, phi = bootstrap_mean_ci(values)  # pooled seed-episodes: narrow
+    assert m == pytest.approx(values.mean())
+    assert hi - lo > 1.5 and phi - plo < 0.4
+    # brute force: draw 3 seeds, then each seed's 200 episodes, 2000 times
+    b = np.random.default_rng(0)
+    reps = []
+    for _ in range(2000):
+        drawn = b.integers(0, 3, 3)
+        reps.append(np.concatenate([b.choice(values[seeds == k], 200) for k in drawn]).mean())
+    blo, bhi = np.quantile(reps, [0.025, 0.975])
+    assert lo == pytest.approx(blo, abs=0.15) and hi == pytest.approx(bhi, abs=0.15)
+    assert bootstrap_mean_ci(values[seeds == 0], groups=seeds[seeds == 0]) == bootstrap_mean_ci(values[seeds == 0])

@@ -4,8 +4,9 @@ Confidence intervals are percentile bootstraps with a fixed :class:`numpy.random
 (:data:`BOOT_SEED`, a fresh generator per series), so a figure is a deterministic function of its tables:
 
 * training curves (Fig. 4): 95% CI of the mean over *seeds* (resample whole seeds, per episode);
-* test metrics (Figs. 7, 8, 11): 95% CI of the mean over all test episodes pooled across seeds (resample the
-  ``(seed, episode)`` rows with replacement).
+* test metrics (Figs. 7, 8, 11): 95% CI of the mean test value. With one training seed the test episodes are
+  resampled; with several, a two-stage bootstrap resamples the seeds and then each drawn seed's episodes, because
+  seed-to-seed variation of the trained policy dwarfs the episode noise (pooling seed-episodes would hide it).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ BOOT_SEED = 20240607
 N_BOOT = 1000
 CI_LEVEL = 0.95
 CI_NOTE_SEEDS = "mean over seeds, band: 95% bootstrap CI over seeds"
-CI_NOTE_EPISODES = "mean, bars: 95% bootstrap CI (seed-episodes pooled)"
+CI_NOTE_EPISODES = "mean, bars: 95% bootstrap CI (over seeds, then episodes)"
 _ATOL = 1e-6  # metres / seconds: float keys from CSV compare with a tolerance
 
 
@@ -102,8 +103,14 @@ def nominal_rows(df: pd.DataFrame, jammer: Sequence[float] | None = None) -> pd.
     return pd.concat(parts) if parts else df.iloc[:0]
 
 
-def bootstrap_mean_ci(values: np.ndarray, seed: int = BOOT_SEED, n_boot: int = N_BOOT) -> tuple[float, float, float]:
-    """Mean of a 1-D sample and its percentile-bootstrap 95% CI (rows resampled with replacement)."""
+def bootstrap_mean_ci(values: np.ndarray, seed: int = BOOT_SEED, n_boot: int = N_BOOT,
+                      groups: np.ndarray | None = None) -> tuple[float, float, float]:
+    """Mean of a 1-D sample and its percentile-bootstrap 95% CI.
+
+    groups: optional cluster label per value (the training seed). With two or more clusters the bootstrap is
+    two-stage: draw clusters with replacement, then each drawn cluster's values with replacement; a replicate's
+    mean is over all values drawn. Otherwise the values are resampled directly.
+    """
     x = np.asarray(values, dtype=float)
     if x.size == 0:
         return (np.nan, np.nan, np.nan)
@@ -111,7 +118,18 @@ def bootstrap_mean_ci(values: np.ndarray, seed: int = BOOT_SEED, n_boot: int = N
     if x.size == 1:
         return (mean, mean, mean)
     rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, x.size, size=(n_boot, x.size))].mean(axis=1)
+    labels = None if groups is None else np.unique(np.asarray(groups))
+    if labels is None or labels.size < 2:
+        means = x[rng.integers(0, x.size, size=(n_boot, x.size))].mean(axis=1)
+    else:
+        g = np.asarray(groups)
+        members = [x[g == lab] for lab in labels]
+        sizes = np.array([m.size for m in members], dtype=float)
+        # stage 2 for every cluster and replicate: the mean of its values resampled (n_boot, C)
+        inner = np.stack([m[rng.integers(0, m.size, size=(n_boot, m.size))].mean(axis=1) for m in members], axis=1)
+        pick = rng.integers(0, labels.size, size=(n_boot, labels.size))  # stage 1: clusters drawn
+        rows = np.arange(n_boot)[:, None]
+        means = (inner[rows, pick] * sizes[pick]).sum(axis=1) / sizes[pick].sum(axis=1)
     a = (1 - CI_LEVEL) / 2
     lo, hi = np.quantile(means, [a, 1 - a])
     return (mean, float(lo), float(hi))
@@ -144,10 +162,11 @@ def bootstrap_curve_ci(
 
 
 def summarize(df: pd.DataFrame, column: str, by: Sequence[str] = ("duration_s",)) -> pd.DataFrame:
-    """Per group: n, mean, bootstrap CI (lo, hi) and std of ``column`` over the pooled seed-episode rows."""
+    """Per group: n, mean and std of ``column`` over the seed-episode rows, and its bootstrap CI (lo, hi), two-stage
+    over seeds when the group has several (see :func:`bootstrap_mean_ci`)."""
     out = []
     for vals, g in df.groupby(list(by), sort=True):
         vals = vals if isinstance(vals, tuple) else (vals,)
-        mean, lo, hi = bootstrap_mean_ci(g[column].to_numpy(float))
+        mean, lo, hi = bootstrap_mean_ci(g[column].to_numpy(float), groups=g["seed"].to_numpy() if "seed" in g else None)
         out.append((*vals, len(g), mean, lo, hi, float(g[column].std(ddof=1)) if len(g) > 1 else 0.0))
     return pd.DataFrame(out, columns=[*by, "n", "mean", "lo", "hi", "std"])

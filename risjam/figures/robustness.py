@@ -3,7 +3,7 @@
 The paper's conclusion claims TD3 "demonstrates robustness against different locations of the jammer" without a
 figure; this one shows it: data rate and finishing distance at T = 30 s (or the largest T tested off-nominal) for every
 tested jammer position, the trained (nominal) position first as the reference.  Bars are means over all test episodes
-pooled across seeds, error bars 95% bootstrap CIs (resampled by seed-episode).
+pooled across seeds, error bars 95% bootstrap CIs (two-stage over seeds, then episodes, when there are several).
 """
 
 from __future__ import annotations
@@ -62,7 +62,8 @@ def fig11(test_episodes: pd.DataFrame, landmarks: pd.DataFrame | None = None,
             for i, key in enumerate(keys):
                 s = system_style(*key)
                 sub = rows_of(df, key)
-                stats = [bootstrap_mean_ci(at_jammer(sub, p)[column].to_numpy(float)) for p in positions]
+                stats = [bootstrap_mean_ci(r[column].to_numpy(float), groups=r["seed"].to_numpy())
+                         for r in (at_jammer(sub, p) for p in positions)]
                 m, lo, hi = (np.array(v) for v in zip(*stats, strict=True))
                 x = np.arange(len(positions)) + (i - (len(keys) - 1) / 2) * width
                 ax.bar(x, m, width * 0.92, color=s.color, alpha=0.85, label=s.label,
