@@ -135,11 +135,11 @@ def _flat_channels(channels: Mapping[str, np.ndarray]) -> tuple[tuple[np.ndarray
     return flat, batch, n
 
 
+FAST_TOL, FAST_MAX_ITER = 1e-6, 200  # batched solver: Newton step max |d theta| to stop at, steps per start
+N_GRID_STARTS = 3  # best grid members used as starting points
 # fixed 25-point grid over the stationary family v = e^{j phi} exp(j angle(conj(a) - w conj(b))), w = r e^{j psi}
 _GRID_R = np.concatenate([[0.0], np.logspace(-1.0, 1.0, 4)])
 _GRID_PSI = np.linspace(-np.pi, np.pi, 6, endpoint=False)
-N_GRID_STARTS = 3  # best grid members used as starting points
-FAST_TOL, FAST_MAX_ITER = 1e-6, 200  # batched solver: Newton step max |d theta| to stop at, steps per start
 _GRID_W = np.unique(np.concatenate([[0.0 + 0j], (_GRID_R[1:, None] * np.exp(1j * _GRID_PSI)).ravel()]))
 
 
