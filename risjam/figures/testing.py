@@ -1,7 +1,8 @@
 """Figs. 7-10: test metrics of the learned policies vs the mission duration T (nominal jammer position only).
 
-Error bars are 95% percentile-bootstrap confidence intervals of the mean over all test episodes of a (system, T),
-pooled across training seeds and resampled by (seed, episode) row (``spread="ci"``, the default); ``spread="std"``
+Error bars are 95% percentile-bootstrap confidence intervals of the mean over all test episodes of a (system, T)
+(``spread="ci"``, the default): the episodes are resampled with one training seed, the seeds and then their episodes
+with several (see ``risjam.figures.data.bootstrap_mean_ci``); ``spread="std"``
 draws +-1 standard deviation of the pooled episodes instead (the dispersion of single missions).  The choice is
 written into the axis label.
 """
