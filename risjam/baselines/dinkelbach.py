@@ -151,14 +151,20 @@ def family_point(pr: _Problem, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return family_points(pr.a, pr.b, pr.c, pr.d, pr.s, w)
 
 
-def _warm(pr: _Problem, theta0: np.ndarray | None) -> np.ndarray | None:
-    """theta0 (batch..., N) -> v (M, N), or None."""
+def _theta0_rows(theta0: np.ndarray | None, batch: tuple[int, ...], n: int) -> np.ndarray | None:
+    """Validated warm-start phases theta0 (batch..., N) as contiguous float64 rows (M, N), or None."""
     if theta0 is None:
         return None
     t0 = np.asarray(theta0, dtype=np.float64)
-    if t0.shape != pr.batch_shape + (pr.n,):
-        raise RisjamError(f"theta0: shape {t0.shape} does not match h_ru {pr.batch_shape + (pr.n,)}")
-    return np.exp(1j * t0.reshape(-1, pr.n))
+    if t0.shape != batch + (n,):
+        raise RisjamError(f"theta0: shape {t0.shape} does not match h_ru {batch + (n,)}")
+    return np.ascontiguousarray(t0.reshape(-1, n))
+
+
+def _warm(pr: _Problem, theta0: np.ndarray | None) -> np.ndarray | None:
+    """theta0 (batch..., N) -> v (M, N), or None."""
+    t0 = _theta0_rows(theta0, pr.batch_shape, pr.n)
+    return None if t0 is None else np.exp(1j * t0)
 
 
 def _cophase(pr: _Problem) -> np.ndarray:
@@ -308,13 +314,9 @@ def optimal_phases(
 
     _check_powers(p_bs_w, p_jam_w, noise_w)
     flat, batch, n = _flat_channels(channels)
-    if theta0 is None:
+    t0 = _theta0_rows(theta0, batch, n)
+    if t0 is None:
         t0 = np.empty((0, n))
-    else:
-        t0 = np.asarray(theta0, dtype=np.float64)
-        if t0.shape != batch + (n,):
-            raise RisjamError(f"theta0: shape {t0.shape} does not match h_ru {batch + (n,)}")
-        t0 = np.ascontiguousarray(t0.reshape(-1, n))
     theta = optimal_theta(*flat, float(p_bs_w), float(p_jam_w), float(noise_w), t0, _GRID_W, N_GRID_STARTS,
                           FAST_TOL, FAST_MAX_ITER)
     return theta.reshape(batch + (n,))

@@ -164,11 +164,35 @@ def _unit_or(x, fallback, out) -> None:
 
 
 @njit(cache=True, error_model="numpy")
+def _newton_parts(a, b, v, al, be, gam, grad, dg, u) -> tuple[float, float, float]:
+    """Gradient and Hessian of F = f - gamma g in theta at v: grad (N,), H = diag(dg) + U C U^T with
+    U = [Re p, Im p, Re q, Im q] (N, 4), p = a v, q = b v, C = diag(2, 2, -2 gamma, -2 gamma).
+
+    Returns (max |dg|, max dg, ||p||^2) for the damping shift and the eigenvalue bound.
+    """
+    cal, cbe = al.conjugate(), be.conjugate()
+    maxabs = 0.0
+    maxdg = -math.inf
+    sp2 = 0.0
+    for i in range(a.size):
+        p = a[i] * v[i]
+        q = b[i] * v[i]
+        cp, cq = cal * p, cbe * q
+        grad[i] = -2.0 * cp.imag + 2.0 * gam * cq.imag
+        dg[i] = -2.0 * cp.real + 2.0 * gam * cq.real
+        u[i, 0], u[i, 1], u[i, 2], u[i, 3] = p.real, p.imag, q.real, q.imag
+        maxabs = max(maxabs, abs(dg[i]))
+        maxdg = max(maxdg, dg[i])
+        sp2 += _abs2(p)
+    return maxabs, maxdg, sp2
+
+
+@njit(cache=True, error_model="numpy")
 def _woodbury(dsh, u, cm, r, out, dinv) -> None:
     """out = (diag(dsh) + U diag(cm) U^T)^-1 r for U (N, 4), in O(N) by the Woodbury identity.
 
     (D + U C U^T)^-1 r = y - D^-1 U z with y = D^-1 r and (I + C U^T D^-1 U) z = C U^T y. Non-finite entries of
-    the 4 x 4 system (a zero of D) are set to 0, as the vectorised formulation did. dinv: (N,) scratch.
+    the 4 x 4 system (a zero of D) are set to 0. dinv: (N,) scratch.
     """
     w00 = w01 = w02 = w03 = w11 = w12 = w13 = w22 = w23 = w33 = 0.0
     t0 = t1 = t2 = t3 = 0.0
@@ -290,8 +314,6 @@ def _top_eigvec(dg, u, cm, hi, out) -> bool:
     return True
 
 
-
-
 @njit(cache=True, error_model="numpy")
 def _escape_saddle(a, b, c, d, s, v, gam, al, be):
     """If v is a saddle of gamma (not a local maximum), move v along the Hessian's top eigenvector; else leave it.
@@ -307,19 +329,10 @@ def _escape_saddle(a, b, c, d, s, v, gam, al, be):
     n = a.size
     if not gam > 0:
         return gam, al, be
-    cal, cbe = al.conjugate(), be.conjugate()
     dg = np.empty(n)
     u = np.empty((n, 4))
-    hi = 0.0
-    for i in range(n):
-        p, q = a[i] * v[i], b[i] * v[i]
-        dg[i] = -2.0 * (cal * p).real + 2.0 * gam * (cbe * q).real
-        u[i, 0], u[i, 1], u[i, 2], u[i, 3] = p.real, p.imag, q.real, q.imag
-        hi = max(hi, dg[i])
-    sp2 = 0.0
-    for i in range(n):
-        sp2 += u[i, 0] * u[i, 0] + u[i, 1] * u[i, 1]
-    hi = max(hi, 0.0) + 2.0 * sp2  # lambda_max(D + 2 P P^T - 2 gamma Q Q^T) <= max D + 2 ||P||_F^2
+    _, maxdg, sp2 = _newton_parts(a, b, v, al, be, gam, np.empty(n), dg, u)
+    hi = max(maxdg, 0.0) + 2.0 * sp2  # lambda_max(D + 2 P P^T - 2 gamma Q Q^T) <= max D + 2 ||P||_F^2
     cm = np.array([2.0, 2.0, -2.0 * gam, -2.0 * gam])
     if _n_positive(dg, u, cm) == 0:
         return gam, al, be  # a local maximum (or the inertia is unknown: -1 falls through to the eigenvector)
@@ -345,8 +358,6 @@ def _escape_saddle(a, b, c, d, s, v, gam, al, be):
             break
     v[:] = best_v
     return best_g, best_a, best_b
-
-
 
 
 @njit(cache=True, error_model="numpy")
@@ -407,8 +418,6 @@ def _ascend(a, b, c, d, s, bn2, v, tol, max_iter, hist):
     accepted = 0
     escapes = 0
     t = 0
-    p = np.empty(n, dtype=np.complex128)
-    q = np.empty(n, dtype=np.complex128)
     grad = np.empty(n)
     dg = np.empty(n)
     dinv = np.empty(n)
@@ -423,18 +432,7 @@ def _ascend(a, b, c, d, s, bn2, v, tol, max_iter, hist):
     while t < max_iter:
         t += 1
         # damped Newton on F = f - gamma g in theta (exact Hessian = diag(dg) + U C U^T, Woodbury, O(N))
-        cal, cbe = al.conjugate(), be.conjugate()
-        maxdg = 0.0
-        sp2 = 0.0
-        for i in range(n):
-            p[i] = a[i] * v[i]
-            q[i] = b[i] * v[i]
-            cp, cq = cal * p[i], cbe * q[i]
-            grad[i] = -2.0 * cp.imag + 2.0 * gam * cq.imag
-            dg[i] = -2.0 * cp.real + 2.0 * gam * cq.real
-            u[i, 0], u[i, 1], u[i, 2], u[i, 3] = p[i].real, p[i].imag, q[i].real, q[i].imag
-            maxdg = max(maxdg, abs(dg[i]))
-            sp2 += _abs2(p[i])
+        maxdg, _, sp2 = _newton_parts(a, b, v, al, be, gam, grad, dg, u)
         shift = mu * (maxdg + 2.0 * sp2)
         for i in range(n):
             dsh[i] = dg[i] - shift
@@ -464,7 +462,7 @@ def _ascend(a, b, c, d, s, bn2, v, tol, max_iter, hist):
         if _abs2(be) < RIDGE_BETA2:
             target = be
             for i in range(n):
-                target += 1j * q[i] * dth[i]
+                target += 1j * complex(u[i, 2], u[i, 3]) * dth[i]  # beta + J dth, q = b v
             _null_jammer(b, d, target, cand[0], cand[3], d2, NULL_ITERS)
             _null_jammer(b, d, 0j, cand[0], cand[4], d2, NULL_ITERS)
             n_cand = 5
