@@ -1,6 +1,6 @@
 """Baseline 2 solvers: per-slot time of the pymanopt reference vs the batched Dinkelbach solver.
 
-Usage: /work/venv/bin/python benchmarks/bench_dinkelbach.py [--slots K] [--seed S]
+Usage: python benchmarks/bench_dinkelbach.py [--slots K] [--seed S]
 Channels are Rician with the paper's magnitudes (rho = -30 dB, distances 50-300 m, exponents 3.5/2.8/2,
 P_t = P_J = 1 W, sigma^2 = -169 dBm). Three modes of the batched solver, each against pymanopt on the same slots:
 "traj" solves K slots of a slowly varying channel (h = cos(t) h0 + sin(t) h1, t = 0.02 k, as along a UAV trajectory)

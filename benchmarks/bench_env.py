@@ -1,6 +1,6 @@
 """Environment throughput: the Gymnasium env (B = 1), BatchSim (B = 500) and a naive per-UAV, per-element reference.
 
-Run: /work/venv/bin/python benchmarks/bench_env.py   (< 1 min).  For N = 20 and N = 40 it prints
+Run: python benchmarks/bench_env.py   (< 1 min).  For N = 20 and N = 40 it prints
 
   env      B=1   steps/s through gymnasium.make("risjam/RisUav-v0") with random actions
   batch    B=500 UAV-steps/s through risjam.sim.batch.BatchSim

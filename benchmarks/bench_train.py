@@ -1,6 +1,6 @@
 """Training throughput: risjam's TD3 vs Stable-Baselines3 TD3 vs SBX (JAX) TD3 on the same env, one thread each.
 
-    /work/venv/bin/python benchmarks/bench_train.py [--steps 4800] [--warmup 900] [--N 20]
+    python benchmarks/bench_train.py [--steps 4800] [--warmup 900] [--N 20]
 
 Every contender runs in its own subprocess (so thread settings stick: torch.set_num_threads(1); JAX with
 XLA_FLAGS=--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1), with the paper's networks (actor

@@ -6,6 +6,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from risjam.errors import RisjamError
+
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
@@ -30,3 +32,22 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def ensure_writable_dir(path: str | os.PathLike) -> Path:
+    """Create directory ``path`` (and parents) and prove it writable with a temp file; return it as a Path.
+
+    Called before any work starts, so an unusable output location (a path under a regular file, a read-only directory
+    or file system) is one RisjamError naming the path and the reason, not a traceback after the work.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise RisjamError(f"cannot write to {path}: Not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path, prefix=".risjam-write-test.", suffix=".tmp")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise RisjamError(f"cannot write to {path}: {exc.strerror or exc}") from None
+    return path

@@ -9,6 +9,7 @@ from typing import Callable, List, Optional
 
 import typer
 
+from risjam.atomic import ensure_writable_dir
 from risjam.errors import RisjamError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -168,7 +169,10 @@ def test_cmd(
         if len(xy) != 2:
             raise RisjamError(f"--jammer expects x,y, got {j!r}")
         jammers.append((xy[0], xy[1]))
-    paths = evaluate(run, _floats(durations, "--durations"), episodes, jammers or None, trajectories, out)
+    durations_s = _floats(durations, "--durations")
+    if out is not None or run.is_dir():  # the default RUN/test only inside an existing run dir
+        ensure_writable_dir(out or run / "test")
+    paths = evaluate(run, durations_s, episodes, jammers or None, trajectories, out)
     typer.echo("wrote " + ", ".join(map(str, paths)))
 
 
@@ -183,6 +187,8 @@ def plot_cmd(
     from risjam.figures import render
 
     figs = "all" if fig == "all" else tuple(f.strip() for f in fig.split(","))
+    if out is not None or results.is_dir():  # the default RESULTS/figures only inside an existing results dir
+        ensure_writable_dir(out or results / "figures")
     for path in render(results, out or results / "figures", figs):
         typer.echo(f"wrote {path}")
 
@@ -212,8 +218,10 @@ def reproduce_all_cmd(
         if unknown:
             raise RisjamError(f"unknown --systems {unknown}; choose from {', '.join(names)}")
         chosen = tuple(names[w] for w in wanted)
-    reproduce_all(_profile(profile, episodes, seeds), out, executor=executor, address=address,
-                  max_workers=workers, scenario_overrides=_kv(set_, "--set"), echo=typer.echo, systems=chosen)
+    prof, overrides = _profile(profile, episodes, seeds), _kv(set_, "--set")
+    ensure_writable_dir(out)
+    reproduce_all(prof, out, executor=executor, address=address, max_workers=workers, scenario_overrides=overrides,
+                  echo=typer.echo, systems=chosen)
 
 
 def main() -> None:  # pragma: no cover

@@ -44,6 +44,8 @@ class Scenario:
     spacing_wavelengths: float
     ris: bool
     ris_geometry: str
+    aoa_sign: str
+    phase_bits: int
     # channel
     rho_db: float
     kappa1: float
@@ -54,6 +56,8 @@ class Scenario:
     noise_dbm: float
     p_bs_dbm: float
     p_jam_dbm: float
+    ju_rician: str
+    ris_fading: str
     # mobility
     v_min: float
     v_max: float
@@ -61,9 +65,11 @@ class Scenario:
     pitch_max_deg: float
     v_start_speed: float
     v_start_heading: str
+    z_min_m: float
     # time and reward
     delta: float
     horizon_s: float
+    test_slots: str
     zeta: float
     # randomness and reporting
     start_jitter_m: float
@@ -146,6 +152,10 @@ FIELD_TYPES: dict[str, type] = {f.name: _TYPE_NAMES[str(f.type)] for f in fields
 ALIASES = ("N",)  # N=40 -> n_x=5, n_y=8 (the paper's 5 x N/5 arrays)
 
 
+_CHOICES = {"ris_geometry": ("paper", "xz"), "aoa_sign": ("paper", "consistent"), "ju_rician": ("bs", "jammer"),
+            "ris_fading": ("episode", "slot"), "test_slots": ("paper", "fixed_delta")}
+
+
 def _validate(s: Scenario) -> None:
     def bad(key: str, why: str) -> RisjamError:
         return RisjamError(f"scenario key {key!r}: {why} (got {getattr(s, key)!r})")
@@ -173,8 +183,11 @@ def _validate(s: Scenario) -> None:
         raise bad("v_start_speed", f"must lie in [v_min, v_max] = [{s.v_min}, {s.v_max}] by (1e)")
     if s.v_start_heading not in ("goal", "x"):
         raise bad("v_start_heading", "must be 'goal' or 'x'")
-    if s.ris_geometry not in ("paper", "xz"):
-        raise bad("ris_geometry", "must be 'paper' or 'xz'")
+    for key, choices in _CHOICES.items():
+        if getattr(s, key) not in choices:
+            raise bad(key, "must be " + " or ".join(repr(c) for c in choices))
+    if not 0 <= s.phase_bits <= 16:
+        raise bad("phase_bits", "must be 0 (continuous) or 1..16 bits")
     if s.zeta < 0 or s.start_jitter_m < 0 or s.goal_radius_m < 0:
         key = "zeta" if s.zeta < 0 else "start_jitter_m" if s.start_jitter_m < 0 else "goal_radius_m"
         raise bad(key, "must be >= 0")
@@ -184,6 +197,9 @@ def _validate(s: Scenario) -> None:
     v0 = s.v_start
     if abs(v0[2]) > math.sin(s.pitch_max_rad) * np.linalg.norm(v0) + 1e-12:
         raise bad("v_start_heading", "the initial velocity violates the pitch limit (1f)")
+    for key in ("q_start", "q_goal"):
+        if getattr(s, key)[2] - (s.start_jitter_m if key == "q_start" else 0.0) < s.z_min_m:
+            raise bad(key, f"lies below the altitude floor z_min_m = {s.z_min_m} (with start_jitter_m)")
     if np.array_equal(s.q_ris, s.q_bs) or np.array_equal(s.q_ris, s.q_jammer):
         raise bad("q_ris", "must differ from q_bs and q_jammer (d_BR, d_JR > 0)")
 
@@ -284,6 +300,31 @@ def load_scenario(overrides: Mapping[str, Any] | Iterable[str] | None = None, pa
     return _from_dict(data)
 
 
+#: Keys added after the first release, with the value that reproduces the model before they existed (no floor,
+#: B-R/J-R redrawn every slot, δ kept in tests, ...): a run recorded without them is re-created as it was trained.
+LEGACY_VALUES: dict[str, Any] = {"z_min_m": -1e9, "ris_fading": "slot", "aoa_sign": "paper", "ju_rician": "bs",
+                                 "test_slots": "fixed_delta", "phase_bits": 0}
+
+
+def scenario_from_record(record: Mapping[str, Any]) -> Scenario:
+    """The scenario a run's ``config.json`` recorded; keys it predates take their :data:`LEGACY_VALUES`."""
+    data = {k: v for k, v in LEGACY_VALUES.items() if k not in record}
+    data.update(record)
+    missing = sorted(set(FIELD_TYPES) - set(data))
+    if missing:
+        more = f" and {len(missing) - 4} more" if len(missing) > 4 else ""
+        raise RisjamError(f"the recorded scenario lacks keys {missing[:4]}{more}")
+    return _from_dict(data)
+
+
+def scenario_for_test(trained: Scenario, duration_s: float) -> Scenario:
+    """The scenario of a test episode of duration T (Sec. V-C): the trained slot count with δ = T / T_w
+    (``test_slots = "paper"``), or the trained δ with T / δ slots (``"fixed_delta"``)."""
+    if trained.test_slots == "paper":
+        return trained.replace(horizon_s=float(duration_s), delta=float(duration_s) / trained.n_steps)
+    return trained.replace(horizon_s=float(duration_s))
+
+
 def as_table(scenario: Scenario) -> list[tuple[str, str]]:
     """(key, value) rows of the resolved scenario plus its derived linear values, for ``risjam scenario show``."""
     rows = [(k, str(v)) for k, v in scenario.to_dict().items()]
@@ -292,4 +333,4 @@ def as_table(scenario: Scenario) -> list[tuple[str, str]]:
     return rows
 
 
-__all__ = ["Scenario", "load_scenario", "default_scenario_path", "as_table"]
+__all__ = ["Scenario", "load_scenario", "default_scenario_path", "as_table", "scenario_from_record", "scenario_for_test"]

@@ -88,6 +88,31 @@ LANDMARKS = Table(
     "Scenario points for the trajectory plots: start, goal, bs, jammer, ris.",
 )
 
+SWEEP_METRICS: dict[str, str] = {
+    "algo": "string",
+    "n_elements": "int64",
+    "seed": "int64",  # training seed (one ensemble member)
+    "duration_s": "float64",  # test mission duration T
+    "episodes": "int64",  # test episodes behind the row
+    "mean_rate": "float64",  # mean over the test episodes of (1/T_w) sum_t R_U^t, bit/s/Hz
+    "final_distance": "float64",  # median over the test episodes of ||q_{T_w} - q_F||, m (the ζ calibration statistic)
+    "mean_final_distance": "float64",  # mean of the same, m
+    "reached": "float64",  # fraction of test episodes ending within the goal radius
+    "train_episodes": "int64",  # training episodes per seed
+}
+
+
+def sweep_table(keys: tuple[str, ...] | list[str]) -> Table:
+    """The ``sweep.csv`` of a sweep over ``keys``: one text column per swept key (the value the point used, as given
+    on the command line or recorded in config.json), then :data:`SWEEP_METRICS`; one row per (point, system, seed, T)."""
+    clash = [k for k in keys if k in SWEEP_METRICS]
+    if clash:
+        raise RisjamError(f"sweep keys {clash} collide with sweep.csv's metric columns")
+    return Table("sweep", {**{k: "string" for k in keys}, **SWEEP_METRICS},
+                 (*keys, "algo", "n_elements", "seed", "duration_s"),
+                 "One row per (sweep point, system, training seed, test duration).")
+
+
 TABLES = {t.name: t for t in (TRAIN, TEST_EPISODES, TEST_STEPS, LANDMARKS)}
 
 

@@ -168,6 +168,44 @@ def test_info_and_truncation(kw):
     env.close()
 
 
+@pytest.mark.parametrize("kw", [{}, {"ris": False}], ids=["N20", "noris"])
+def test_reset_info_has_the_step_keys_for_the_initial_slot(kw):
+    """reset's info: step's keys and shapes; initial state, zero acceleration, θ = 0, and the initial slot's channels,
+    whose SINR (at θ = 0) is the one in the initial observation."""
+    from risjam.sim.batch import POS_SCALE_M, observation
+    from risjam.sim.channels import sinr
+
+    env = gym.make(ENV_ID, **kw)
+    sc = env.unwrapped.scenario
+    n = sc.n_elements if sc.ris else 0
+    obs, info0 = env.reset(seed=3)
+    info1 = env.step(env.action_space.sample())[4]
+    assert set(info0) == set(info1) and set(info0["channels"]) == set(info1["channels"])
+    for k in info1:
+        assert type(info0[k]) is type(info1[k]), k
+        if k != "channels":
+            assert np.shape(info0[k]) == np.shape(info1[k]), k
+    for k in CH_KEYS:
+        assert np.shape(info0["channels"][k]) == np.shape(info1["channels"][k]), k
+    sim = BatchSim(sc)
+    np.testing.assert_array_equal(sim.reset([3])[0], obs)
+    np.testing.assert_array_equal(info0["position"], sim.q[0])
+    np.testing.assert_array_equal(info0["velocity"], sim.v[0])
+    np.testing.assert_array_equal(info0["acceleration"], np.zeros(3))
+    np.testing.assert_array_equal(info0["theta"], np.zeros(n))
+    c = {k: np.asarray(v)[None] for k, v in info0["channels"].items()}
+    g = float(sinr(c, np.zeros((1, n)), sc.p_bs_w, sc.p_jam_w, sc.noise_w)[0])
+    assert math.isclose(info0["sinr"], g, rel_tol=1e-12)
+    assert math.isclose(info0["sinr"], naive_sinr(info0["channels"], info0["theta"], sc), rel_tol=1e-9)
+    assert math.isclose(info0["rate"], math.log2(1 + g), rel_tol=1e-12)
+    assert math.isclose(info0["distance_to_goal"], float(np.linalg.norm(info0["position"] - sc.q_goal)),
+                        rel_tol=1e-12)
+    expect = observation(info0["position"][None], info0["velocity"][None], np.array([info0["sinr"]]), sc)[0]
+    np.testing.assert_array_equal(obs, expect)
+    assert np.allclose(obs[:3] * POS_SCALE_M, info0["position"] - sc.q_goal)
+    env.close()
+
+
 def test_env_reset_seed_reproducible_and_unseeded_reset_works():
     env = gym.make(ENV_ID)
     a = np.zeros(23, np.float32)
@@ -210,3 +248,43 @@ def test_float32_actions_agree_with_float64_actions():
     for a, b in zip(r32, r64):
         np.testing.assert_array_equal(a.sinr, b.sinr)
         np.testing.assert_array_equal(a.position, b.position)
+
+
+def test_direct_link_fading_is_common_to_every_system():
+    """Per-link streams: Baseline 1 (no RIS), N = 20 and N = 40 see identical h_BU, h_JU for the same key and
+    accelerations, slot for slot (also across the 64-slot refill), and the RIS links differ only where N does."""
+    from risjam.scenario import load_scenario
+
+    keys = [(0, 1), (3, 7), 11]
+    rng = np.random.default_rng(5)
+    acc = rng.uniform(-1, 1, (150, len(keys), 3))
+    out = {}
+    for name, sc in {"N0": load_scenario(ris=False), "N20": load_scenario(N=20), "N40": load_scenario(N=40),
+                     "N20slot": load_scenario(N=20, ris_fading="slot")}.items():
+        sim = BatchSim(sc)
+        sim.reset(keys)
+        h = []
+        for t in range(150):
+            a = np.zeros((len(keys), sim.action_dim))
+            a[:, -3:] = acc[t]
+            res = sim.step(a)
+            h.append((res.channels["h_bu"], res.channels["h_ju"], res.position))
+        out[name] = h
+    for name in ("N20", "N40", "N20slot"):
+        for (bu, ju, q), (bu0, ju0, q0) in zip(out[name], out["N0"]):
+            np.testing.assert_array_equal(q, q0)
+            np.testing.assert_array_equal(bu, bu0)
+            np.testing.assert_array_equal(ju, ju0)
+    assert not np.array_equal(out["N0"][0][0], out["N0"][1][0])  # and the fading does change from slot to slot
+
+
+def test_episode_key_reaches_every_link():
+    """Different keys give different draws on every link; the same key the same ones (batch position irrelevant)."""
+    from risjam.scenario import load_scenario
+
+    sim = BatchSim(load_scenario(ris_fading="slot"))
+    sim.reset([1, 2, 1])
+    res = sim.step(np.zeros((3, sim.action_dim)))
+    for k in ("h_bu", "h_ju", "h_br", "h_jr"):
+        assert not np.array_equal(res.channels[k][0], res.channels[k][1]), k
+        np.testing.assert_array_equal(res.channels[k][0], res.channels[k][2])

@@ -304,9 +304,14 @@ def test_ris_incident_power_and_k_factor_per_element():
         assert abs(ks.mean() / b - 1) < _k_tol(b, 20 * n)
 
 
-def test_batchsim_fading_statistics():
-    """Through BatchSim's own random streams: 400 episodes x 100 slots, same actions -> same trajectory."""
-    sc = SC20
+@pytest.mark.parametrize("ris_fading", ["slot", "episode"])
+def test_batchsim_fading_statistics(ris_fading):
+    """Through BatchSim's own random streams: 400 episodes x 100 slots, same actions -> same trajectory.
+
+    With ``ris_fading = "episode"`` h_BR, h_JR must be constant within an episode, so their statistics rest on the
+    400 episodes only.
+    """
+    sc = SC20.replace(ris_fading=ris_fading)
     n_ep, n_t = 400, 100
     sim = BatchSim(sc)
     sim.reset(list(range(1000, 1000 + n_ep)))
@@ -335,13 +340,19 @@ def test_batchsim_fading_statistics():
         assert abs(los - 1 - np.mean(1 / (n_ep * b_t))) < 5 * math.sqrt(2 / (n_all * b_t.min()))
         assert abs(np.mean(resid ** 2)) < 5 / math.sqrt(n_all)  # circular: pseudo-variance 0
     b = 10 ** 0.3
+    n_ris = n_all
+    if ris_fading == "episode":
+        assert np.all(g_br == g_br[:1]) and np.all(g_jr == g_jr[:1])
+        g_br, g_jr, n_ris = g_br[:1], g_jr[:1], n_ep
+    else:
+        assert not np.all(g_br == g_br[:1])
     for g in (g_br, g_jr):
         flat = g.reshape(-1, 20)
-        assert np.all(np.abs(np.mean(np.abs(flat) ** 2, axis=0) - 1) < 5 / math.sqrt(n_all))
+        assert np.all(np.abs(np.mean(np.abs(flat) ** 2, axis=0) - 1) < 5 / math.sqrt(n_ris))
         ks = np.array([_k_factor(flat[:, e]) for e in range(20)])
-        assert np.all(np.abs(ks / b - 1) < _k_tol(b, n_all)), ks
+        assert np.all(np.abs(ks / b - 1) < _k_tol(b, n_ris)), ks
         resid = flat - flat.mean(axis=0)
-        assert np.all(np.abs(np.mean(resid ** 2, axis=0)) < 5 / math.sqrt(n_all) / (1 + b) * 1.5)
+        assert np.all(np.abs(np.mean(resid ** 2, axis=0)) < 5 / math.sqrt(n_ris) / (1 + b) * 1.5)
     # the NLoS draws of the four links are mutually uncorrelated
     r_bu = (g_bu - g_bu.mean(axis=1, keepdims=True)).ravel()
     r_ju = (g_ju - g_ju.mean(axis=1, keepdims=True)).ravel()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -100,3 +101,57 @@ def test_corrupt_run_config_is_a_user_error(tmp_path: Path):
     assert_user_error(run("test", "--run", str(run_dir), "--episodes", "2"), "config.json")
     (run_dir / "config.json").write_text("{not json")
     assert_user_error(run("test", "--run", str(run_dir)), "corrupt")
+
+
+def test_resume_without_readable_checkpoint_is_a_user_error(tmp_path: Path):
+    """A run with train.csv but a missing or corrupt checkpoint: resume is one line, exit 2, run dir untouched."""
+    args = ["train", "--N", "20", "--profile", "smoke", "--episodes", "2", "--set", "horizon_s=1", "--out",
+            str(tmp_path)]
+    assert run(*args).exit_code == 0
+    run_dir = tmp_path / "td3-N20"
+    (run_dir / "DONE").unlink()  # as if interrupted after its last checkpoint
+    ck = run_dir / "checkpoints" / "latest.pt"
+    for damage in (b"\x00garbage", None):
+        if damage is None:
+            ck.unlink()
+        else:
+            ck.write_bytes(damage)
+        before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+        assert_user_error(run(*args, "--resume"), "checkpoint")
+        assert {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == before
+
+
+UNWRITABLE_OUT_COMMANDS = [
+    ("train", "--profile", "smoke", "--episodes", "1"),
+    ("baseline", "no-ris", "--profile", "smoke", "--episodes", "1"),
+    ("test", "--run", "{tmp}/run"),  # the output is checked before the run dir
+    ("plot", "--results", "{tmp}"),
+    ("reproduce-all", "--profile", "smoke", "--episodes", "1"),
+]
+
+
+@pytest.mark.parametrize("cmd", UNWRITABLE_OUT_COMMANDS, ids=lambda c: c[0])
+@pytest.mark.parametrize("where", ["file", "under-file"])
+def test_out_under_a_regular_file_is_a_user_error(tmp_path: Path, cmd, where):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    out = blocker if where == "file" else blocker / "sub"
+    result = run(*(a.format(tmp=tmp_path) for a in cmd), "--out", str(out))
+    assert_user_error(result, f"cannot write to {out}", "Not a directory")
+    assert blocker.read_text() == "x" and sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root may write to read-only directories")
+@pytest.mark.parametrize("cmd", UNWRITABLE_OUT_COMMANDS, ids=lambda c: c[0])
+@pytest.mark.parametrize("sub", ["", "sub"])
+def test_out_in_a_read_only_directory_is_a_user_error(tmp_path: Path, cmd, sub):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        out = ro / sub if sub else ro
+        result = run(*(a.format(tmp=tmp_path) for a in cmd), "--out", str(out))
+        assert_user_error(result, f"cannot write to {out}", "Permission denied")
+        assert list(ro.iterdir()) == []
+    finally:
+        ro.chmod(0o755)

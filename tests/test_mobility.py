@@ -1,6 +1,7 @@
-"""UAV mobility, eqs. (1a)-(1f): property tests on risjam.sim.mobility.step and on BatchSim rollouts.
+"""UAV mobility, eqs. (1a)-(1f) and the altitude floor: property tests on risjam.sim.mobility.step and BatchSim.
 
-Feasibility is evaluated directly here from (1d)-(1f); nothing is taken from the code under test.
+Feasibility is evaluated directly here from (1d)-(1f) and z >= z_min; nothing is taken from the code under test.
+The (1d)-(1f) scaling tests run with the floor far below (``SC``), the floor tests with the shipped one (``SC_FLOOR``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from risjam.sim import mobility
 from risjam.sim.batch import BatchSim
 
 SETTINGS = settings(max_examples=150, deadline=None)
-SC = load_scenario()
+SC = load_scenario(z_min_m=-1e7)  # no floor within reach: the (1d)-(1f) scaling alone
+SC_FLOOR = load_scenario()
 TOL = 1e-9
 
 
@@ -168,8 +170,8 @@ def test_straight_up_down_from_start(a_req):
        pitch=st.sampled_from([30.0, 5.0, 89.0]), vmin=st.sampled_from([2.0, 20.0]))
 def test_batchsim_rollouts_respect_constraints(seed, scale, pitch, vmin):
     """Arbitrary (even out-of-box) actions over a full 300-slot episode, B = 4, several scenarios."""
-    sc = SC.replace(ris=False, pitch_max_deg=pitch, v_min=vmin, v_start_speed=vmin,
-                    v_start_heading="goal" if pitch > 10 else "x")
+    sc = SC_FLOOR.replace(ris=False, pitch_max_deg=pitch, v_min=vmin, v_start_speed=vmin,
+                          v_start_heading="goal" if pitch > 10 else "x")
     rng = np.random.default_rng(seed)
     sim = BatchSim(sc)
     sim.reset([seed, seed + 1, seed + 2, seed + 3])
@@ -186,8 +188,109 @@ def test_batchsim_rollouts_respect_constraints(seed, scale, pitch, vmin):
         for i in range(4):
             check_velocity(res.velocity[i], sc)
             assert_kinematics(q[i], v[i], res.acceleration[i], res.position[i], res.velocity[i], sc)
+            assert res.position[i, 2] >= sc.z_min_m - 1e-9
             req = np.clip(act[i], -1, 1) * sc.a_max
-            if exactly_feasible(v[i] + req * sc.delta, sc, margin=1e-7):
+            q_req = q[i] + v[i] * sc.delta + 0.5 * req * sc.delta**2
+            v_req = v[i] + req * sc.delta
+            if (exactly_feasible(v_req, sc, margin=1e-7)
+                    and q_req[2] - sc.z_min_m > _continuous_margin(v_req, sc) + 1e-6):
                 np.testing.assert_array_equal(res.acceleration[i], req)
         q, v = res.position, res.velocity
     assert res.done
+
+
+# --- the altitude floor ------------------------------------------------------------------------------------------
+
+
+def _pull_up_loss(v, sc):
+    """Height lost by a naive slot loop that pitches V up at constant speed by A_max δ/||V|| per slot until level."""
+    s = speed(v)
+    h = math.hypot(float(v[0]), float(v[1]))
+    p = math.atan2(float(v[2]), h)
+    z, lowest = 0.0, 0.0
+    while p < 0:
+        p_next = min(0.0, p + sc.a_max * sc.delta / s)
+        z += 0.5 * (s * math.sin(p) + s * math.sin(p_next)) * sc.delta
+        lowest = min(lowest, z)
+        p = p_next
+    return -lowest
+
+
+@settings(max_examples=200, deadline=None)
+@given(v=feasible_velocity(SC_FLOOR))
+def test_descent_margin_covers_the_pull_up_and_is_tight(v):
+    """The envelope against a naive loop of the pull-up: enough height, and not more than one slot's worth extra."""
+    need = float(mobility.descent_margin(v, SC_FLOOR.a_max, SC_FLOOR.delta))
+    loss = _pull_up_loss(v, SC_FLOOR)
+    if v[2] >= 0:
+        assert need == 0.0
+    else:
+        assert loss <= need + 1e-12
+        assert need - loss <= speed(v) * abs(float(v[2])) / speed(v) * SC_FLOOR.delta + SC_FLOOR.a_max * SC_FLOOR.delta**2
+
+
+def _continuous_margin(v, sc):
+    """s²(1 - cos p)/A_max + A_max δ²/2 written out from the pitch angle (an independent form of the envelope)."""
+    s = speed(v)
+    p = math.asin(float(v[2]) / s)
+    return s * s * (1 - math.cos(p)) / sc.a_max + 0.5 * sc.a_max * sc.delta ** 2 if v[2] < -1e-9 else 0.0
+
+
+def _adversary(kind, rng, t):
+    if kind == "dive":
+        return np.array([0.0, 0.0, -1e9])
+    if kind == "dive_and_brake_late":
+        return np.array([rng.uniform(-2, 2), rng.uniform(-2, 2), -2.0 if t % 50 < 45 else 2.0])
+    if kind == "slow_dive":
+        return np.array([-2.0, -2.0, -2.0])  # descend while bleeding speed towards V_min
+    return rng.uniform(-3, 3, 3) * rng.choice([1.0, 1e6])
+
+
+@settings(max_examples=60, deadline=None)
+@given(v=feasible_velocity(SC_FLOOR), height=st.floats(0.0, 150.0), seed=st.integers(0, 2**31),
+       kind=st.sampled_from(["dive", "dive_and_brake_late", "slow_dive", "random"]),
+       pitch=st.sampled_from([30.0, 60.0, 89.0]))
+def test_adversarial_requests_never_cross_the_floor(v, height, seed, kind, pitch):
+    """From any state inside the envelope, 400 adversarial slots: z >= z_min and (1a), (1c)-(1f) hold every slot."""
+    sc = SC_FLOOR.replace(pitch_max_deg=pitch)
+    assume(abs(float(v[2])) <= math.sin(sc.pitch_max_rad) * speed(v))
+    q = np.array([[0.0, 0.0, sc.z_min_m + _continuous_margin(v, sc) + height]])
+    v = v[None, :].copy()
+    rng = np.random.default_rng(seed)
+    for t in range(400):
+        req = _adversary(kind, rng, t)
+        q1, v1, a = mobility.step(q, v, req[None, :], sc)
+        assert q1[0, 2] >= sc.z_min_m - 1e-9, (t, q1, v1)
+        assert q1[0, 2] - sc.z_min_m >= _continuous_margin(v1[0], sc) - 1e-9  # still able to level out
+        check_velocity(v1[0], sc)
+        assert_kinematics(q[0], v[0], a[0], q1[0], v1[0], sc)
+        q, v = q1, v1
+
+
+def test_full_descent_from_cruise_levels_out_above_ground():
+    """Dive at V_max and the pitch limit from 150 m: it must level out, and not far above the floor (tight)."""
+    sc = SC_FLOOR
+    v = np.array([[40 * math.cos(sc.pitch_max_rad) * (1 - 1e-12), 0.0, -40 * math.sin(sc.pitch_max_rad)]])
+    q = np.array([[0.0, 0.0, 150.0]])
+    for _ in range(600):
+        q, v, _ = mobility.step(q, v, np.array([[0.0, 0.0, -1e9]]), sc)
+    assert sc.z_min_m <= q[0, 2] <= sc.z_min_m + 1.0
+    assert abs(v[0, 2]) < 1e-6  # level flight just above the floor
+
+
+def test_requests_far_above_the_floor_are_untouched():
+    """Where the floor is out of reach the applied acceleration equals the floor-free model's."""
+    rng = np.random.default_rng(3)
+    q = np.column_stack([rng.uniform(-100, 100, 64), rng.uniform(-100, 100, 64), np.full(64, 500.0)])
+    v = np.tile([10.0, 0.0, -2.0], (64, 1))
+    req = rng.uniform(-2, 2, (64, 3))
+    np.testing.assert_array_equal(mobility.step(q, v, req, SC_FLOOR)[2], mobility.step(q, v, req, SC)[2])
+
+
+def test_scenario_rejects_a_start_or_goal_below_the_floor():
+    from risjam.errors import RisjamError
+
+    with pytest.raises(RisjamError, match="q_start"):
+        load_scenario(z_min_m=10.0)
+    with pytest.raises(RisjamError, match="q_goal"):
+        load_scenario(q_goal=[100.0, 60.0, -5.0])

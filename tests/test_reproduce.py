@@ -39,9 +39,11 @@ def test_every_table_valid_and_every_system_present(smoke):
     moved = eps[(eps.jammer_x != -25) | (eps.jammer_y != -25)]
     assert set(moved.algo) == {"td3", "ddpg"}
     assert len(moved) == 4 * len(ROBUSTNESS_JAMMERS) * len(profile.durations_s) * profile.test_episodes
-    # the trajectory subset has T/delta slots per (system, T, jammer, episode)
+    # the paper's protocol: the trajectory subset has 300 slots (δ = T/300) per (system, T, jammer, episode)
     per = steps.groupby(["algo", "n_elements", "duration_s", "jammer_x", "jammer_y", "episode"]).size()
-    assert (per.to_numpy() == np.round(per.index.get_level_values("duration_s") / 0.1)).all()
+    assert (per.to_numpy() == 300).all()
+    last_t = steps.groupby(["algo", "duration_s"]).t.max().reset_index()
+    assert np.allclose(last_t.t, last_t.duration_s)
 
 
 def test_all_figures_rendered_nonblank(smoke):
@@ -72,8 +74,8 @@ def test_test_protocol_is_noise_free_and_deterministic(smoke, tmp_path):
         assert pa.read_bytes() == pb.read_bytes()
     eps = pd.read_csv(a[0])
     assert eps.groupby("duration_s").size().to_dict() == {5.0: 6, 10.0: 6}
-    # mean rate is sum rate over the T/delta slots
-    assert np.allclose(eps.mean_rate * eps.duration_s / 0.1, eps.sum_rate)
+    # mean rate is sum rate over the 300 slots of every T
+    assert np.allclose(eps.mean_rate * 300, eps.sum_rate)
     steps = pd.read_csv(a[1])
     assert steps.episode.nunique() == 2
     # the last slot's distance equals the episode's final distance

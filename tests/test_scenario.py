@@ -182,3 +182,39 @@ def test_toml_file_bad_key_and_missing_file(tmp_path):
     p.write_text("zzz_unknown = 1\n")
     _raises_naming("zzz_unknown", path=p)
     _raises_naming("nope.toml", path=tmp_path / "nope.toml")
+
+
+def test_test_protocol_slots():
+    """Sec. V-C: every test episode has the trained T_w = 300 slots (δ = T/300); fixed_delta keeps δ = 0.1 s."""
+    from risjam.scenario import scenario_for_test
+
+    sc = load_scenario()
+    for t in (5.0, 30.0, 40.0):
+        paper = scenario_for_test(sc, t)
+        assert paper.n_steps == 300 and math.isclose(paper.delta * 300, t) and paper.horizon_s == t
+        fixed = scenario_for_test(sc.replace(test_slots="fixed_delta"), t)
+        assert fixed.delta == 0.1 and fixed.n_steps == round(t / 0.1)
+
+
+def test_recorded_scenario_without_new_keys_is_recreated_as_trained():
+    """A config.json written before a key existed loads with the value that reproduces the old model."""
+    from risjam.errors import RisjamError
+    from risjam.scenario import LEGACY_VALUES, scenario_from_record
+
+    record = {k: v for k, v in load_scenario().to_dict().items() if k not in LEGACY_VALUES}
+    old = scenario_from_record(record)
+    for k, v in LEGACY_VALUES.items():
+        assert getattr(old, k) == v
+    assert scenario_from_record(load_scenario(N=40).to_dict()) == load_scenario(N=40)
+    with pytest.raises(RisjamError, match="lacks keys"):
+        scenario_from_record({"n_x": 5})
+
+
+@pytest.mark.parametrize("key,value", [("ris_fading", "sometimes"), ("aoa_sign", "up"), ("ju_rician", "x"),
+                                       ("test_slots", "many"), ("phase_bits", "-1"), ("phase_bits", "1.5"),
+                                       ("z_min_m", "nan")])
+def test_new_keys_reject_bad_values(key, value):
+    from risjam.errors import RisjamError
+
+    with pytest.raises(RisjamError, match=key):
+        load_scenario({key: value})

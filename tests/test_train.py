@@ -4,6 +4,7 @@ fast learning check."""
 from __future__ import annotations
 
 import json
+import re
 import sys
 import types
 from pathlib import Path
@@ -58,7 +59,7 @@ def test_golden_smoke_csv(tmp_path):
     """Fresh golden run == tests/golden/train_smoke.csv.
 
     Regenerate (only on purpose, after an intended change of the numbers):
-        /work/venv/bin/python -m risjam.experiments.train --regenerate-golden
+        python -m risjam.experiments.train --regenerate-golden
     """
     golden = pd.read_csv(tr.GOLDEN)
     fresh = pd.read_csv(tr.golden_run(tmp_path) / "train.csv")
@@ -128,6 +129,75 @@ def test_resume_with_other_settings_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(tr, "_after_episode", lambda e: None)
     with pytest.raises(RisjamError, match="another"):
         _train(tmp_path, hp={"batch_size": "8"}, resume=True)
+
+
+def _cut(out: Path, monkeypatch, after: int) -> Path:
+    """A td3 run interrupted after episode ``after`` (checkpoints every 2 episodes); returns its run dir."""
+
+    def stop(episode):
+        if episode == after:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(tr, "_after_episode", stop)
+    with pytest.raises(KeyboardInterrupt):
+        _train(out)
+    monkeypatch.setattr(tr, "_after_episode", lambda e: None)
+    return out / "td3-N4"
+
+
+def _snapshot(run: Path) -> dict:
+    return {str(p.relative_to(run)): p.read_bytes() for p in sorted(run.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("damage", ["missing", "missing with config", "garbage", "truncated", "not a checkpoint"])
+def test_resume_refused_without_readable_checkpoint(tmp_path, monkeypatch, damage):
+    """Rows but no readable checkpoint: resume raises one line and leaves every byte of the run dir as it was."""
+    run = _cut(tmp_path, monkeypatch, after=3)  # train.csv and checkpoint hold episodes 1-2
+    ck = run / tr.CHECKPOINT
+    if damage.startswith("missing"):
+        ck.unlink()
+        if damage == "missing":
+            (run / "config.json").unlink()
+    elif damage == "garbage":
+        ck.write_bytes(b"garbage\n\x00")
+    elif damage == "truncated":
+        ck.write_bytes(ck.read_bytes()[:1000])
+    else:
+        torch.save([1, 2], ck)
+    before = _snapshot(run)
+    assert "train.csv" in before
+    with pytest.raises(RisjamError, match="no checkpoint" if damage.startswith("missing") else "corrupt checkpoint") \
+            as err:
+        _train(tmp_path, resume=True)
+    assert "\n" not in str(err.value)
+    assert _snapshot(run) == before
+
+
+def test_resume_before_first_checkpoint_starts_from_scratch(tmp_path, monkeypatch):
+    """Only config.json written (cut before the first checkpoint): resume = the uninterrupted run."""
+    full = _train(tmp_path / "full")
+    run = _cut(tmp_path / "cut", monkeypatch, after=1)
+    assert [p.name for p in run.iterdir()] == ["config.json"]
+    _train(tmp_path / "cut", resume=True)
+    assert (run / "train.csv").read_bytes() == (full / "train.csv").read_bytes()
+
+
+def test_corrupt_run_config_refuses_resume(tmp_path, monkeypatch):
+    run = _cut(tmp_path, monkeypatch, after=3)
+    (run / "config.json").write_text("{not json")
+    before = _snapshot(run)
+    with pytest.raises(RisjamError, match="corrupt run config"):
+        _train(tmp_path, resume=True)
+    assert _snapshot(run) == before
+
+
+def test_unwritable_out_dir(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for out in (blocker, blocker / "sub"):
+        with pytest.raises(RisjamError, match=f"cannot write to {re.escape(str(out))}: Not a directory"):
+            _train(out)
+    assert blocker.read_text() == "x"
 
 
 class _NaNSim:

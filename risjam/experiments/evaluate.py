@@ -1,8 +1,10 @@
 """The paper's test protocol (Sec. V-C): noise-free rollouts of a trained policy, all episodes in one batch.
 
-For every mission duration T (δ stays 0.1 s, so T_w = T/δ slots) and every jammer position, each training seed's
-actor flies ``episodes`` independent test episodes.  Test episode e uses the fading key ``(TEST_STREAM, e)`` whatever
-the system, seed or T: common random numbers, so differences between systems are not fading luck.
+For every mission duration T and every jammer position, each training seed's actor flies ``episodes`` independent
+test episodes.  With ``test_slots = "paper"`` every test episode has the trained 300 slots and δ = T/300 (Sec. V-C:
+"each consist of 300 steps", δ = T/T_w); ``"fixed_delta"`` keeps δ and flies T/δ slots.  Test episode e uses the
+fading key ``(TEST_STREAM, e)`` whatever the system, seed or T, and every link has its own stream (``sim.batch``), so
+all systems -- any N, with or without RIS -- see the same direct-link fading: common random numbers.
 Outputs (tidy, schema in ``risjam.schema``): ``<run>/test/episodes.csv`` and ``<run>/test/steps.csv`` (per-slot
 trajectory of the first ``trajectory_episodes`` episodes per (seed, T, jammer)).
 """
@@ -20,7 +22,7 @@ from risjam.atomic import atomic_write_text
 from risjam.errors import RisjamError
 from risjam.experiments.rundir import provenance, read_config, system_of
 from risjam.schema import TEST_EPISODES, TEST_STEPS, write_table
-from risjam.scenario import Scenario
+from risjam.scenario import scenario_from_record, scenario_for_test
 
 TEST_STREAM = 2**31 - 1  # first entry of every test episode key; training keys start with the seed
 
@@ -73,8 +75,8 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
     config = read_config(run_dir)
     algo, n_elements = system_of(config)
     try:
-        base = Scenario(**config["scenario"])
-    except (KeyError, TypeError) as exc:
+        base = scenario_from_record(config["scenario"])
+    except (KeyError, TypeError, RisjamError) as exc:
         raise RisjamError(f"{run_dir / 'config.json'}: no complete scenario ({exc})") from None
     if episodes <= 0 or not durations_s or any(t <= 0 for t in durations_s):
         raise RisjamError("test needs episodes > 0 and positive durations")
@@ -83,7 +85,7 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
     ep_rows, step_rows = [], []
     for jx, jy in jammers:
         for dur in durations_s:
-            sc = base.replace(horizon_s=float(dur), q_jammer=[float(jx), float(jy), float(base.q_jammer[2])])
+            sc = scenario_for_test(base, dur).replace(q_jammer=[float(jx), float(jy), float(base.q_jammer[2])])
             per_ep, traj = rollout(policy, algo, sc, episodes, trajectory_episodes)
             for i, seed in enumerate(policy.seeds):
                 ep_rows.append(pd.DataFrame({

@@ -11,7 +11,7 @@ checkpoint), ``checkpoints/latest.pt`` (everything needed to resume bit-exactly 
 (final actors, see :func:`load_policy`) and ``DONE`` (written last).
 
 Regenerate the golden smoke CSV (only on purpose, after an intended change of the numbers):
-``/work/venv/bin/python -m risjam.experiments.train --regenerate-golden``.
+``python -m risjam.experiments.train --regenerate-golden``.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import pandas as pd
 import torch
 
 from risjam.agents.td3 import TD3Config, TD3Ensemble, config_for, mlp_forward
-from risjam.atomic import atomic_write_bytes, atomic_write_text
+from risjam.atomic import atomic_write_bytes, atomic_write_text, ensure_writable_dir
 from risjam.errors import RisjamError
 from risjam.experiments.profiles import Profile
 from risjam.experiments.rundir import DONE, provenance
@@ -158,6 +158,44 @@ def _comparable(cfg: Mapping[str, Any]) -> str:
     return json.dumps(d, sort_keys=True, default=str)
 
 
+def _resume_state(run_dir: Path, config: dict, agent: TD3Ensemble) -> tuple[LoopState, list[dict]]:
+    """Restore ``agent`` from the run's checkpoint and return the loop state and rows to continue from.
+
+    Starts from scratch only when no finished episode would be lost (the run dir holds no train.csv or policy.pt);
+    otherwise a changed configuration, a corrupt checkpoint or a missing one is a RisjamError, raised before anything
+    in the run dir is written.
+    """
+    cfg_path, ck_path = run_dir / "config.json", run_dir / CHECKPOINT
+    if cfg_path.exists():
+        try:
+            old = json.loads(cfg_path.read_text())
+            same = _comparable(old) == _comparable(json.loads(json.dumps(config, default=str)))
+        except (ValueError, KeyError, TypeError, AttributeError) as exc:
+            raise RisjamError(f"corrupt run config {cfg_path}: {_one_line(exc)}") from None
+        if not same:
+            raise RisjamError(f"{cfg_path}: the run was started with another scenario/hyperparameters/profile; "
+                              "use a new run name")
+    if ck_path.exists():
+        if not cfg_path.exists():
+            raise RisjamError(f"cannot resume {run_dir}: {CHECKPOINT} exists but config.json is missing")
+        try:
+            ck = torch.load(ck_path, weights_only=False)
+            agent_state, state, rows = ck["agent"], LoopState(ck["episode"], ck["global_step"]), list(ck["rows"])
+        except Exception as exc:
+            raise RisjamError(f"corrupt checkpoint {ck_path}: {_one_line(exc)}") from None
+        agent.load_state_dict(agent_state)
+        return state, rows
+    kept = [name for name in ("train.csv", "policy.pt") if (run_dir / name).exists()]
+    if kept:
+        raise RisjamError(f"cannot resume {run_dir}: it has {' and '.join(kept)} but no checkpoint {CHECKPOINT}; "
+                          "resuming would restart at episode 1 and overwrite them (use a new run name)")
+    return LoopState(), []
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def _save_checkpoint(run_dir: Path, agent: TD3Ensemble, state: LoopState, rows: list[dict], algo: str, n: int) -> None:
     buf = io.BytesIO()
     torch.save({"agent": agent.state_dict(with_replay=True), "episode": state.episode,
@@ -195,7 +233,8 @@ def train(
 
     algo: td3 | ddpg | baseline1 (TD3 without RIS) | baseline2 (TD3 on accelerations + Dinkelbach phases).
     An existing non-empty run dir raises RisjamError unless ``resume``; ``resume`` continues from the last checkpoint
-    (a run whose DONE exists is returned untouched) and reproduces the uninterrupted run's train.csv byte for byte.
+    (a run whose DONE exists is returned untouched) and reproduces the uninterrupted run's train.csv byte for byte, or
+    raises RisjamError, leaving the run dir as it was, when there is no readable checkpoint to continue its rows from.
     """
     if algo not in ALGOS:
         raise RisjamError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
@@ -205,29 +244,17 @@ def train(
     run_dir = Path(out_dir) / (run_name or f"{algo}-N{n}")
     if (run_dir / DONE).exists() and resume:
         return run_dir
-    if run_dir.exists() and any(run_dir.iterdir()) and not resume:
+    if run_dir.is_dir() and any(run_dir.iterdir()) and not resume:
         raise RisjamError(f"run directory {run_dir} exists and is not empty; pass resume to continue it")
+    ensure_writable_dir(out_dir)
 
     torch.set_num_threads(1)  # small MLPs are overhead-bound: one thread per process is fastest (and deterministic)
     sim = make_sim(algo, sc)
     agent = TD3Ensemble(sim.obs_dim, sim.action_dim, cfg, profile.seeds)
     config = _config_dict(algo, sc, profile, cfg, sim.obs_dim, sim.action_dim)
-    state, rows = LoopState(), []
-    cfg_path = run_dir / "config.json"
-    if resume and cfg_path.exists():
-        old = json.loads(cfg_path.read_text())
-        if _comparable(old) != _comparable(json.loads(json.dumps(config, default=str))):
-            raise RisjamError(f"{cfg_path}: the run was started with another scenario/hyperparameters/profile; "
-                              "use a new run name")
-        if (run_dir / CHECKPOINT).exists():
-            try:
-                ck = torch.load(run_dir / CHECKPOINT, weights_only=False)
-            except Exception as exc:
-                raise RisjamError(f"corrupt checkpoint {run_dir / CHECKPOINT}: {exc}") from None
-            agent.load_state_dict(ck["agent"])
-            state, rows = LoopState(ck["episode"], ck["global_step"]), list(ck["rows"])
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(cfg_path, json.dumps(config, indent=2, default=str) + "\n")
+    state, rows = _resume_state(run_dir, config, agent) if resume and run_dir.is_dir() else (LoopState(), [])
+    ensure_writable_dir(run_dir)
+    atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2, default=str) + "\n")
 
     n_steps = sc.n_steps
     with torch.no_grad(), _Progress(progress, algo, n, state.episode, profile.episodes) as bar:

@@ -1,11 +1,15 @@
 """The batch simulator: B independent UAV episodes stepped together (training, testing and Baseline 2 use it).
 
-One slot of :meth:`BatchSim.step`: apply the acceleration under (1a)-(1f) -> draw the slot's fading at the new
-position -> set the RIS phases (the action's θ = π a, or Baseline 2's solver under perfect CSI) -> SINR (eq.snrsnr),
-rate (eq.everate) and reward r_t = R_U^t + ζ (d_F^{t-1} - d_F^t) (eq-reward).
+One slot of :meth:`BatchSim.step`: apply the acceleration under (1a)-(1f) and the altitude floor -> draw the slot's
+fading at the new position -> set the RIS phases (the action's θ = π a, or Baseline 2's solver under perfect CSI),
+quantised to ``phase_bits`` -> SINR (eq.snrsnr), rate (eq.everate) and reward r_t = R_U^t + ζ (d_F^{t-1} - d_F^t)
+(eq-reward).
 
-Randomness: episode i owns ``numpy.random.default_rng(keys[i])`` and consumes it in fixed-size chunks, so its fading
-depends only on its key -- not on the batch size or on the episodes beside it.
+Randomness: every fading link of episode i has its own stream ``default_rng((*keys[i], STREAM_TAG, link))``
+(B-U, J-U, B-R, J-R; the start jitter has link 0), consumed in fixed-size chunks.  So a link's draws depend only on
+the episode key and the link -- not on the batch, on N, or on whether the system has a RIS: Baseline 1, N = 20 and
+N = 40 see the same direct-link fading in the same episode (common random numbers).  With ``ris_fading = "episode"``
+the NLoS parts of h_BR, h_JR are drawn once at reset and held for the episode.
 """
 
 from __future__ import annotations
@@ -23,7 +27,24 @@ from risjam.sim import mobility
 OBS_DIM = 7
 POS_SCALE_M = 100.0  # observation scale of q_t - q_F
 LOG_SINR_CLIP = 10.0  # observation carries log10(γ) clipped to ±10
-FADING_CHUNK = 64  # slots of fading drawn per episode at a time (fixed: part of the random stream's definition)
+FADING_CHUNK = 64  # slots of fading drawn per link and episode at a time (fixed: part of the random stream's definition)
+STREAM_TAG = 0x5EED  # separates the per-link streams (*key, STREAM_TAG, link) from any other use of an episode key
+LINK_IDS = {"start": 0, "bu": 1, "ju": 2, "br": 3, "jr": 4}
+
+
+def episode_streams(key: int | Sequence[int], links: Sequence[str]) -> dict[str, np.random.Generator]:
+    """One generator per link of an episode key (an int or a tuple of ints)."""
+    base = (key,) if isinstance(key, (int, np.integer)) else tuple(key)
+    return {link: np.random.default_rng((*map(int, base), STREAM_TAG, LINK_IDS[link])) for link in links}
+
+
+def cscg(gens: Sequence[np.random.Generator], shape: tuple[int, ...]) -> np.ndarray:
+    """CSCG(0, 1) draws (len(gens), *shape), row i from gens[i] (re/im interleaved, in a fixed order)."""
+    draws = np.empty((len(gens), *shape, 2))
+    for i, g in enumerate(gens):
+        g.standard_normal(out=draws[i])
+    draws *= np.sqrt(0.5)
+    return draws.view(np.complex128)[..., 0]
 
 PhaseSolver = Callable[[dict, np.ndarray], np.ndarray]  # (channels, theta_prev (B, N)) -> theta (B, N)
 
@@ -61,28 +82,30 @@ class BatchSim:
 
     def __init__(self, scenario: Scenario, phase_solver: PhaseSolver | None = None):
         self.sc = scenario
+        lowest = scenario.q_start - [0.0, 0.0, scenario.start_jitter_m]
+        if not mobility.safe(lowest[None, :], scenario.v_start[None, :], scenario)[0]:
+            raise RisjamError("scenario key 'q_start': too low to level out above z_min_m from the initial descent")
         self.phase_solver = phase_solver if scenario.ris else None
         self.n = scenario.n_elements if scenario.ris else 0
         self.obs_dim = OBS_DIM
         self.action_dim = 3 if (self.n == 0 or self.phase_solver is not None) else self.n + 3
-        self._width = ch.draw_fading_width(scenario)
+        self._widths = ch.link_widths(scenario)
+        self._per_slot = [k for k in ch.LINKS if self._widths[k] and (k in ("bu", "ju") or scenario.ris_fading == "slot")]
         self._static = ch.ris_static(scenario) if scenario.ris else None
         self.t = 0
         self.batch_size = 0
 
     # --- randomness ---
     def _refill(self) -> None:
-        draws = np.empty((len(self._rngs), FADING_CHUNK, self._width, 2))
-        for i, g in enumerate(self._rngs):
-            g.standard_normal(out=draws[i])
-        draws *= np.sqrt(0.5)
-        self._fading = draws.view(np.complex128)[..., 0]  # CSCG(0, 1): (B, chunk, width), re/im interleaved
+        self._fading = {k: cscg(self._rngs[k], (FADING_CHUNK, self._widths[k])) for k in self._per_slot}
         self._chunk_pos = 0
 
-    def _draw(self) -> np.ndarray:
+    def _draw(self) -> dict[str, np.ndarray]:
+        """This slot's CSCG draws per link (B, width); per-episode links repeat their reset draw."""
         if self._chunk_pos == FADING_CHUNK:
             self._refill()
-        w = self._fading[:, self._chunk_pos]
+        w = dict(self._held)
+        w.update({k: f[:, self._chunk_pos] for k, f in self._fading.items()})
         self._chunk_pos += 1
         return w
 
@@ -95,18 +118,21 @@ class BatchSim:
         if len(keys) == 0:
             raise RisjamError("BatchSim.reset needs at least one episode key")
         sc = self.sc
-        self._rngs = [np.random.default_rng(k) for k in keys]
+        streams = [episode_streams(k, ("start", *ch.LINKS)) for k in keys]
+        self._rngs = {link: [st[link] for st in streams] for link in ("start", *ch.LINKS)}
         self.batch_size = b = len(keys)
         jitter = np.zeros((b, 3))
         if sc.start_jitter_m > 0:
-            jitter = np.stack([g.uniform(-sc.start_jitter_m, sc.start_jitter_m, 3) for g in self._rngs])
+            jitter = np.stack([g.uniform(-sc.start_jitter_m, sc.start_jitter_m, 3) for g in self._rngs["start"]])
         self.q = np.broadcast_to(sc.q_start, (b, 3)) + jitter
         self.v = np.broadcast_to(sc.v_start, (b, 3)).copy()
         self.theta = np.zeros((b, self.n))
         self.t = 0
+        self._held = {k: cscg(self._rngs[k], (self._widths[k],)) for k in ch.LINKS if k not in self._per_slot}
         self._refill()
         channels = ch.channels_from_draws(self.q, sc, self._draw(), self._static)
         gamma = ch.sinr(channels, self.theta, sc.p_bs_w, sc.p_jam_w, sc.noise_w)
+        self.last_channels, self.last_sinr = channels, gamma  # the initial slot (the Gymnasium reset info)
         return observation(self.q, self.v, gamma, sc)
 
     def phases_from_action(self, action: np.ndarray) -> np.ndarray:
@@ -129,10 +155,12 @@ class BatchSim:
             theta = wrap_phase(np.asarray(self.phase_solver(channels, self.theta), dtype=np.float64))
         else:
             theta = self.phases_from_action(action)
+        theta = ch.quantise_phases(theta, sc.phase_bits)  # the RIS hardware applies its nearest level
         self.theta = theta
         gamma = ch.sinr(channels, theta, sc.p_bs_w, sc.p_jam_w, sc.noise_w)
         r = ch.rate(gamma)
         d = np.linalg.norm(self.q - sc.q_goal, axis=-1)
+        self.last_channels, self.last_sinr = channels, gamma
         self.t += 1
         return StepResult(
             obs=observation(self.q, self.v, gamma, sc), reward=r + sc.zeta * (d_prev - d), rate=r, sinr=gamma,

@@ -34,27 +34,44 @@ def spatial_frequencies(vec: np.ndarray, geometry: str) -> tuple[np.ndarray, np.
     return vec[..., 0] / norm, vec[..., second] / norm
 
 
-def rician_factor_bu(q: np.ndarray, sc: Scenario) -> np.ndarray:
-    """β_t = ξ1 exp(ξ2 arcsin(z_t / d_BU^t)) (elevation from the BS, in radians); q: (B, 3) -> (B,)."""
-    rel = q - sc.q_bs
+def rician_factor(q: np.ndarray, origin: np.ndarray, sc: Scenario) -> np.ndarray:
+    """ξ1 exp(ξ2 arcsin((z_t - z_o) / ||q_t - q_o||)): the K-factor at elevation seen from ``origin``; (B, 3) -> (B,)."""
+    rel = q - origin
     d = np.linalg.norm(rel, axis=-1)
     return sc.xi1 * np.exp(sc.xi2 * np.arcsin(np.clip(rel[:, 2] / d, -1.0, 1.0)))
 
 
-def direct_links(q: np.ndarray, sc: Scenario, w_bu: np.ndarray, w_ju: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """h_BU^t and h_JU^t (Rician, LoS g = 1 with elevation-dependent β_t); w_*: (B,) CSCG(0,1) draws -> (B,) each."""
+def rician_factor_bu(q: np.ndarray, sc: Scenario) -> np.ndarray:
+    """β_t = ξ1 exp(ξ2 arcsin(z_t / d_BU^t)) (elevation from the BS, in radians); q: (B, 3) -> (B,)."""
+    return rician_factor(q, sc.q_bs, sc)
+
+
+def _rician(q: np.ndarray, node: np.ndarray, beta: np.ndarray, sc: Scenario, w: np.ndarray) -> np.ndarray:
+    """sqrt(ρ d^-κ1) (sqrt(β/(1+β)) + sqrt(1/(1+β)) w): a direct ground-to-UAV link with LoS g = 1."""
+    d = np.linalg.norm(q - node, axis=-1)
+    return np.sqrt(sc.rho * d ** (-sc.kappa1)) * (np.sqrt(beta / (1 + beta)) + np.sqrt(1 / (1 + beta)) * w)
+
+
+def direct_links(q: np.ndarray, sc: Scenario, w_bu: np.ndarray, w_ju: np.ndarray,
+                 q_jammer: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """h_BU^t and h_JU^t (Rician, LoS g = 1 with elevation-dependent K-factor); w_*: (B,) CSCG(0,1) -> (B,) each.
+
+    J-U uses the paper's β_t (BS elevation) when ``ju_rician = "bs"``, its own elevation when ``"jammer"``.
+    ``q_jammer``: (B, 3) jammer positions (a moving jammer), default the scenario's.
+    """
+    qj = sc.q_jammer if q_jammer is None else q_jammer
     beta_t = rician_factor_bu(q, sc)
-    los, nlos = np.sqrt(beta_t / (1 + beta_t)), np.sqrt(1 / (1 + beta_t))
-    d_bu = np.linalg.norm(q - sc.q_bs, axis=-1)
-    d_ju = np.linalg.norm(q - sc.q_jammer, axis=-1)
-    h_bu = np.sqrt(sc.rho * d_bu ** (-sc.kappa1)) * (los + nlos * w_bu)
-    h_ju = np.sqrt(sc.rho * d_ju ** (-sc.kappa1)) * (los + nlos * w_ju)
-    return h_bu, h_ju
+    beta_ju = beta_t if sc.ju_rician == "bs" else rician_factor(q, qj, sc)
+    return _rician(q, sc.q_bs, beta_t, sc, w_bu), _rician(q, qj, beta_ju, sc, w_ju)
 
 
 def ris_los_responses(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """h_BR^los and h_JR^los, (N,) each, with φ_BR = (q_R - q_B)/d_BR and φ_JR = (q_J - q_R)/d_JR as printed."""
-    br = (sc.q_ris - sc.q_bs)[None, :]
+    """h_BR^los and h_JR^los, (N,) each.
+
+    ``aoa_sign = "paper"``: φ_BR = (q_R - q_B)/d_BR and φ_JR = (q_J - q_R)/d_JR as printed; ``"consistent"``: both
+    point away from the RIS, φ_BR = (q_B - q_R)/d_BR, like φ_JR and φ_RU.
+    """
+    br = ((sc.q_ris - sc.q_bs) if sc.aoa_sign == "paper" else (sc.q_bs - sc.q_ris))[None, :]
     jr = (sc.q_jammer - sc.q_ris)[None, :]
     a_br = ura_response(*spatial_frequencies(br, sc.ris_geometry), sc.n_x, sc.n_y, sc.spacing_wavelengths)[0]
     a_jr = ura_response(*spatial_frequencies(jr, sc.ris_geometry), sc.n_x, sc.n_y, sc.spacing_wavelengths)[0]
@@ -97,21 +114,24 @@ def ris_uav_link(q: np.ndarray, sc: Scenario) -> np.ndarray:
     return np.sqrt(sc.rho / d**2)[:, None] * g
 
 
-def draw_fading_width(sc: Scenario) -> int:
-    """Complex CSCG draws per slot: w_BU, w_JU and, with a RIS, the N-vectors w_BR and w_JR."""
-    return 2 + (2 * sc.n_elements if sc.ris else 0)
+LINKS = ("bu", "ju", "br", "jr")  # the links with small-scale fading; each has its own random stream
 
 
-def channels_from_draws(q: np.ndarray, sc: Scenario, w: np.ndarray,
+def link_widths(sc: Scenario) -> dict[str, int]:
+    """CSCG draws per slot (or per episode, for B-R/J-R with ``ris_fading = "episode"``) of each fading link."""
+    n = sc.n_elements if sc.ris else 0
+    return {"bu": 1, "ju": 1, "br": n, "jr": n}
+
+
+def channels_from_draws(q: np.ndarray, sc: Scenario, w: dict[str, np.ndarray],
                         static: RisStatic | None = None) -> dict[str, np.ndarray]:
-    """All channels of one slot at positions q (B,3) from CSCG draws w (B, draw_fading_width).
+    """All channels of one slot at positions q (B,3) from CSCG draws w[link] (B, link_widths[link]).
 
     ``static``: cached :func:`ris_static`.  Returns h_bu, h_ju (B,) and, with a RIS, h_br, h_jr, h_ru (B, N); without a RIS these are (B, 0).
     """
-    h_bu, h_ju = direct_links(q, sc, w[:, 0], w[:, 1])
+    h_bu, h_ju = direct_links(q, sc, w["bu"][:, 0], w["ju"][:, 0])
     if sc.ris:
-        n = sc.n_elements
-        h_br, h_jr = ris_incident_links(sc, w[:, 2:2 + n], w[:, 2 + n:2 + 2 * n], static)
+        h_br, h_jr = ris_incident_links(sc, w["br"], w["jr"], static)
         h_ru = ris_uav_link(q, sc)
     else:
         h_br = h_jr = h_ru = np.zeros((q.shape[0], 0), dtype=np.complex128)
@@ -130,6 +150,14 @@ def sinr(channels: dict[str, np.ndarray], theta: np.ndarray, p_bs_w: float, p_ja
     sig = channels["h_bu"] + np.sum(ru * channels["h_br"], axis=-1)
     jam = channels["h_ju"] + np.sum(ru * channels["h_jr"], axis=-1)
     return (p_bs_w / noise_w) * np.abs(sig) ** 2 / ((p_jam_w / noise_w) * np.abs(jam) ** 2 + 1.0)
+
+
+def quantise_phases(theta: np.ndarray, bits: int) -> np.ndarray:
+    """The nearest of the 2^b levels 2πk/2^b (wrapped to [-π, π)) to each phase; ``bits = 0`` returns θ unchanged."""
+    if bits == 0:
+        return theta
+    step = 2 * np.pi / 2**bits
+    return (np.round(np.asarray(theta) / step) * step + np.pi) % (2 * np.pi) - np.pi
 
 
 def rate(gamma: np.ndarray) -> np.ndarray:

@@ -5,6 +5,8 @@ Action: Box([-1, 1]^(N+3)): the first N entries give the RIS phases θ = π a, t
 :func:`risjam.sim.batch.observation`.  Episodes end by truncation after T_w = T/δ slots (no terminal state).
 ``info`` of every step: position, velocity, acceleration (applied), theta (applied), sinr, rate, distance_to_goal and
 channels (h_bu, h_ju complex scalars; h_br, h_jr, h_ru length-N arrays) of that slot, drawn at ``info["position"]``.
+``reset`` gives the same keys for the initial slot: the initial state, zero acceleration, θ = 0 and that slot's
+channels, SINR and rate (the ones behind the initial observation).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from risjam.scenario import Scenario, load_scenario
+from risjam.sim import channels as ch
 from risjam.sim.batch import LOG_SINR_CLIP, OBS_DIM, POS_SCALE_M, BatchSim
 
 ENV_ID = "risjam/RisUav-v0"
@@ -36,18 +39,27 @@ class RisUavEnv(gym.Env):
         """Episode key = ``seed`` when given (so ``reset(seed=k)`` == ``BatchSim.reset([k])``), else drawn from np_random."""
         super().reset(seed=seed)
         key = seed if seed is not None else int(self.np_random.integers(0, 2**63 - 1))
-        obs = self.sim.reset([key])
-        return obs[0], {}
+        sim = self.sim
+        obs = sim.reset([key])
+        q, gamma = sim.q.copy(), sim.last_sinr
+        info = _info(q, sim.v.copy(), np.zeros_like(q), sim.theta.copy(), gamma, ch.rate(gamma),
+                     np.linalg.norm(q - self.scenario.q_goal, axis=-1), sim.last_channels)
+        return obs[0], info
 
     def step(self, action):
         res = self.sim.step(np.asarray(action, dtype=np.float64).reshape(1, -1))
-        info = {
-            "position": res.position[0], "velocity": res.velocity[0], "acceleration": res.acceleration[0],
-            "theta": res.theta[0], "sinr": float(res.sinr[0]), "rate": float(res.rate[0]),
-            "distance_to_goal": float(res.distance[0]),
-            "channels": {k: (v[0] if v.ndim == 1 else v[0].copy()) for k, v in res.channels.items()},
-        }
+        info = _info(res.position, res.velocity, res.acceleration, res.theta, res.sinr, res.rate, res.distance,
+                     res.channels)
         return res.obs[0], float(res.reward[0]), False, bool(res.done), info
+
+
+def _info(position, velocity, acceleration, theta, sinr, rate, distance, channels) -> dict[str, Any]:
+    """``info`` of the env's single episode from batch arrays (B = 1); one builder so reset and step share the keys."""
+    return {
+        "position": position[0], "velocity": velocity[0], "acceleration": acceleration[0], "theta": theta[0],
+        "sinr": float(sinr[0]), "rate": float(rate[0]), "distance_to_goal": float(distance[0]),
+        "channels": {k: (v[0] if v.ndim == 1 else v[0].copy()) for k, v in channels.items()},
+    }
 
 
 def register() -> None:

@@ -1,0 +1,214 @@
+"""`risjam sweep`: a grid over scenario keys / hyperparameters x systems x seeds, run through the sweep executors.
+
+A *point* is one assignment of the swept keys.  ``grid`` options span their product; ``vary`` options are swept one
+at a time around the defaults (each varied key takes its values while the other varied keys keep the default), and
+the two combine as product(grid) x union(vary).  Every (system, point) is one job that trains all seeds side by side
+as one ensemble, then runs the test protocol; its run directory is
+
+    <out>/runs/<system>/<key=value,key=value>/      (complete iff test/DONE exists)
+
+so a re-run skips finished points and resumes unfinished ones.  ``<out>/sweep.csv`` (schema :func:`sweep_table`) has
+one row per (point, system, seed, T): the swept keys as columns, with the value each point used, the test metrics
+averaged over the test episodes, and the median finishing distance (the ζ calibration rule's statistic).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import time
+from dataclasses import fields
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from risjam.atomic import atomic_write_text
+from risjam.errors import RisjamError
+from risjam.experiments.profiles import Profile
+from risjam.schema import TEST_EPISODES, read_table, sweep_table, write_table
+
+SWEEP_CSV = "sweep.csv"
+
+
+# --------------------------------------------------------------------------------------------------------- the grid
+def _kind(key: str) -> str:
+    """'scenario' or 'hp' for a sweepable key; unknown keys raise RisjamError."""
+    from risjam.agents.td3 import TD3Config
+    from risjam.scenario import FIELD_TYPES
+
+    if key in FIELD_TYPES or key == "N":
+        return "scenario"
+    if key in {f.name for f in fields(TD3Config)}:
+        return "hp"
+    raise RisjamError(f"unknown sweep key {key!r}: not a scenario key or a TD3 hyperparameter")
+
+
+def parse_axes(items: Iterable[str] | None, option: str) -> dict[str, list[str]]:
+    """``["zeta=1,3,10", "N=20,40"]`` -> {"zeta": ["1", "3", "10"], ...}; each value is validated for its key."""
+    from risjam.agents.td3 import config_for
+    from risjam.scenario import load_scenario
+
+    axes: dict[str, list[str]] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise RisjamError(f"{option} {item!r} is not of the form key=v1,v2,...")
+        key, raw = (s.strip() for s in item.split("=", 1))
+        values = [v.strip() for v in raw.split(",") if v.strip()]
+        if not values:
+            raise RisjamError(f"{option} {key!r} has an empty grid")
+        if key in axes:
+            raise RisjamError(f"{option} {key!r} is given twice")
+        if len(set(values)) != len(values):
+            raise RisjamError(f"{option} {key!r} repeats a value: {raw!r}")
+        kind = _kind(key)
+        for v in values:  # the one-line error of every other command, naming key and value
+            if kind == "scenario":
+                load_scenario({key: v})
+            else:
+                config_for("td3", {key: v})
+        axes[key] = values
+    return axes
+
+
+def points(grid: Mapping[str, list[str]], vary: Mapping[str, list[str]]) -> list[dict[str, str]]:
+    """product(grid) x union over vary keys of their values (others at default); duplicates removed, order kept."""
+    overlap = set(grid) & set(vary)
+    if overlap:
+        raise RisjamError(f"sweep keys {sorted(overlap)} are both in --grid and --vary")
+    base = [dict(zip(grid, combo)) for combo in itertools.product(*grid.values())] or [{}]
+    singles: list[dict[str, str]] = [{}] if not vary else [{}] + [{k: v} for k, vs in vary.items() for v in vs]
+    out, seen = [], set()
+    for b in base:
+        for s in singles:
+            p = {**b, **s}
+            tag = point_name(p)
+            if tag not in seen:
+                seen.add(tag)
+                out.append(p)
+    return out
+
+
+def point_name(point: Mapping[str, str]) -> str:
+    """Directory name of a point: ``key=value,key=value`` in key order, or ``default``."""
+    return ",".join(f"{k}={v}" for k, v in sorted(point.items())) or "default"
+
+
+# ------------------------------------------------------------------------------------------------------------ jobs
+def sweep_job(algo: str, n: int, scenario_overrides: dict, hp_overrides: dict, profile: dict,
+              durations_s: list[float], run_parent: str) -> str:
+    """Train (resuming) and test one (system, point); top-level so that pool workers can run it."""
+    from risjam.experiments.evaluate import evaluate
+    from risjam.experiments.rundir import mark_complete
+    from risjam.experiments.train import train
+    from risjam.scenario import load_scenario
+
+    prof = Profile(**{**profile, "seeds": tuple(profile["seeds"]), "durations_s": tuple(profile["durations_s"])})
+    scenario = load_scenario({"N": n, **scenario_overrides} if algo != "baseline1" else scenario_overrides)
+    parent = Path(run_parent)
+    run = train(algo, scenario, prof, parent.parent, hp_overrides=hp_overrides, resume=True, progress=False,
+                run_name=parent.name)
+    evaluate(run, durations_s, prof.test_episodes, None, prof.trajectory_episodes, run / "test")
+    mark_complete(run / "test")
+    return str(run)
+
+
+def parse_systems(text: str) -> list[tuple[str, int]]:
+    """``"td3-N20,baseline1-N0"`` -> [("td3", 20), ("baseline1", 0)]."""
+    from risjam.experiments.train import ALGOS
+
+    out = []
+    for name in (s.strip() for s in text.split(",") if s.strip()):
+        algo, _, n = name.rpartition("-N")
+        if algo not in ALGOS or not n.isdigit() or (algo == "baseline1") != (n == "0"):
+            raise RisjamError(f"unknown system {name!r}: expected <algo>-N<n> with algo in {list(ALGOS)} "
+                              "(baseline1-N0 has no RIS)")
+        out.append((algo, int(n)))
+    if not out:
+        raise RisjamError("--systems is empty")
+    return out
+
+
+def system_name(algo: str, n: int) -> str:
+    return f"{algo}-N{n}"
+
+
+def run_sweep_grid(systems: Sequence[tuple[str, int]], grid: Mapping[str, list[str]],
+                   vary: Mapping[str, list[str]], profile: Profile, out: str | Path,
+                   durations_s: Sequence[float] = (30.0,), scenario_overrides: Mapping[str, str] | None = None,
+                   hp_overrides: Mapping[str, str] | None = None, executor: str = "local",
+                   address: str | None = None, max_workers: int | None = None,
+                   echo: Callable[[str], None] = print) -> pd.DataFrame:
+    """Run every (system, point) not yet complete, then gather ``out/sweep.csv``; returns that table."""
+    from risjam.experiments.executors import Job, run_sweep
+
+    out = Path(out)
+    base_sc, base_hp = dict(scenario_overrides or {}), dict(hp_overrides or {})
+    if not durations_s or any(t <= 0 for t in durations_s):
+        raise RisjamError("sweep needs positive test durations")
+    prof = profile.replace(durations_s=tuple(float(t) for t in durations_s))
+    pts = points(grid, vary)
+    jobs = []
+    for p in pts:
+        sc = {**base_sc, **{k: v for k, v in p.items() if _kind(k) == "scenario"}}
+        hp = {**base_hp, **{k: v for k, v in p.items() if _kind(k) == "hp"}}
+        for algo, n in systems:
+            run_parent = out / "runs" / system_name(algo, n) / point_name(p)
+            jobs.append(Job(name=f"{system_name(algo, n)}/{point_name(p)}", fn=sweep_job,
+                            kwargs={"algo": algo, "n": n, "scenario_overrides": sc, "hp_overrides": hp,
+                                    "profile": prof.to_dict(), "durations_s": list(prof.durations_s),
+                                    "run_parent": str(run_parent)},
+                            run_dir=run_parent / "test"))
+    spec = {"systems": [system_name(a, n) for a, n in systems], "grid": dict(grid), "vary": dict(vary),
+            "profile": prof.to_dict(), "scenario_overrides": base_sc, "hp_overrides": base_hp}
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "sweep_config.json", json.dumps(spec, indent=2) + "\n")
+    start, done = time.monotonic(), [0]
+
+    def on_event(kind: str, name: str, detail: Any = None) -> None:
+        if kind in ("completed", "skipped", "failed"):
+            done[0] += 1
+        echo(f"[{done[0]}/{len(jobs)} {time.monotonic() - start:7.1f}s] {name} {kind}{': ' + detail if detail else ''}")
+
+    echo(f"sweep: {len(pts)} points x {len(systems)} systems, seeds {list(prof.seeds)}, "
+         f"{prof.episodes} episodes -> {out}")
+    report = run_sweep(jobs, executor=executor, max_workers=max_workers, address=address, on_event=on_event)
+    table = gather(out, list(grid) + list(vary))
+    echo(f"sweep finished in {time.monotonic() - start:.1f} s; {len(table)} rows in {out / SWEEP_CSV}")
+    if report.failed:
+        raise RisjamError("failed sweep points: " + "; ".join(f"{k}: {v}" for k, v in report.failed.items()))
+    return table
+
+
+# ---------------------------------------------------------------------------------------------------------- gather
+def _recorded_value(config: Mapping[str, Any], key: str) -> str:
+    """The value a run used for a swept key, as text (scenario, alias N, or hyperparameter)."""
+    sc, hp = config["scenario"], config["hyperparameters"]
+    if key == "N":
+        return str(int(sc["n_x"]) * int(sc["n_y"]))
+    value = sc[key] if key in sc else hp[key]
+    return str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def gather(out: str | Path, keys: Sequence[str]) -> pd.DataFrame:
+    """Summarise every complete run under ``out/runs`` into ``out/sweep.csv`` (atomically) and return it."""
+    from risjam.experiments.rundir import read_config
+
+    out = Path(out)
+    table = sweep_table(keys)
+    rows = []
+    for done in sorted((out / "runs").glob("*/*/test/DONE")):
+        run = done.parent.parent
+        config = read_config(run)
+        eps = read_table(run / "test" / "episodes.csv", TEST_EPISODES)
+        values = {k: _recorded_value(config, k) for k in keys}
+        for (algo, n, seed, dur), g in eps.groupby(["algo", "n_elements", "seed", "duration_s"]):
+            rows.append({**values, "algo": algo, "n_elements": n, "seed": seed, "duration_s": dur,
+                         "episodes": len(g), "mean_rate": g.mean_rate.mean(),
+                         "final_distance": float(np.median(g.final_distance)),
+                         "mean_final_distance": g.final_distance.mean(), "reached": g.reached.mean(),
+                         "train_episodes": int(config["profile"]["episodes"])})
+    df = pd.DataFrame(rows, columns=list(table.columns))
+    write_table(df, out / SWEEP_CSV, table)
+    return read_table(out / SWEEP_CSV, table)
