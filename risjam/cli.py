@@ -179,7 +179,7 @@ def test_cmd(
 @app.command("plot")
 @user_errors
 def plot_cmd(
-    fig: str = typer.Option("all", "--fig", help="Figure 4..11, comma-separated, or all."),
+    fig: str = typer.Option("all", "--fig", help="Figure 4..11, comma-separated, or all; sensitivity for a sweep dir."),
     results: Path = typer.Option(Path("results"), "--results", help="Directory with the tidy CSVs."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output directory (default RESULTS/figures)."),
 ) -> None:
@@ -222,6 +222,47 @@ def reproduce_all_cmd(
     ensure_writable_dir(out)
     reproduce_all(prof, out, executor=executor, address=address, max_workers=workers, scenario_overrides=overrides,
                   echo=typer.echo, systems=chosen)
+
+
+@app.command("sweep")
+@user_errors
+def sweep_cmd(
+    systems: str = typer.Option(..., "--systems", help="Systems, e.g. td3-N20,baseline1-N0."),
+    grid: Optional[List[str]] = typer.Option(None, "--grid", help="key=v1,v2,... (repeatable: product)."),
+    vary: Optional[List[str]] = typer.Option(None, "--vary",
+                                             help="key=v1,v2,... one key at a time around the defaults (repeatable)."),
+    out: Path = typer.Option(..., "--out", help="Sweep directory (runs/, sweep.csv)."),
+    profile: str = typer.Option("quick", "--profile", help="smoke | quick | paper"),
+    episodes: Optional[int] = typer.Option(None, "--episodes"),
+    seeds: Optional[str] = typer.Option(None, "--seeds"),
+    test_episodes: Optional[int] = typer.Option(None, "--test-episodes", help="Test episodes per (point, T)."),
+    durations: str = typer.Option("30", "--durations", help="Test mission durations T, s."),
+    executor: str = typer.Option("local", "--executor", help="local | ray"),
+    address: Optional[str] = typer.Option(None, "--address", help="Ray cluster address (or RAY_ADDRESS)."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (default: cores)."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
+    hp: Optional[List[str]] = typer.Option(None, "--hp", help=HP_HELP),
+) -> None:
+    """Grid sweep over scenario keys / hyperparameters x systems x seeds; resumable; writes OUT/sweep.csv."""
+    from risjam.experiments.sweep import parse_axes, parse_systems, run_sweep_grid
+
+    chosen = parse_systems(systems)
+    axes_grid, axes_vary = parse_axes(grid, "--grid"), parse_axes(vary, "--vary")
+    if not axes_grid and not axes_vary:
+        raise RisjamError("sweep needs at least one --grid or --vary key=v1,v2,...")
+    prof = _profile(profile, episodes, seeds)
+    if test_episodes is not None:
+        if test_episodes <= 0:
+            raise RisjamError(f"--test-episodes must be positive, got {test_episodes}")
+        prof = prof.replace(test_episodes=test_episodes)
+    durations_s = _floats(durations, "--durations")
+    overrides, hps = _kv(set_, "--set"), _kv(hp, "--hp")
+    from risjam.scenario import load_scenario
+
+    load_scenario(overrides)
+    ensure_writable_dir(out)
+    run_sweep_grid(chosen, axes_grid, axes_vary, prof, out, durations_s=durations_s, scenario_overrides=overrides,
+                   hp_overrides=hps, executor=executor, address=address, max_workers=workers, echo=typer.echo)
 
 
 def main() -> None:  # pragma: no cover

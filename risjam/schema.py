@@ -89,6 +89,8 @@ LANDMARKS = Table(
 )
 
 SWEEP_METRICS: dict[str, str] = {
+    "point": "string",  # the point's run-directory name, key=value,... ("default": every key at its default)
+    "varied": "string",  # the --vary key this point varies ("none" for the default point and pure --grid points)
     "algo": "string",
     "n_elements": "int64",
     "seed": "int64",  # training seed (one ensemble member)
@@ -99,6 +101,7 @@ SWEEP_METRICS: dict[str, str] = {
     "mean_final_distance": "float64",  # mean of the same, m
     "reached": "float64",  # fraction of test episodes ending within the goal radius
     "train_episodes": "int64",  # training episodes per seed
+    "goal_radius_m": "float64",  # the scenario's goal radius (eq. 1b is met when final_distance <= it)
 }
 
 
@@ -109,8 +112,22 @@ def sweep_table(keys: tuple[str, ...] | list[str]) -> Table:
     if clash:
         raise RisjamError(f"sweep keys {clash} collide with sweep.csv's metric columns")
     return Table("sweep", {**{k: "string" for k in keys}, **SWEEP_METRICS},
-                 (*keys, "algo", "n_elements", "seed", "duration_s"),
+                 ("point", "algo", "n_elements", "seed", "duration_s"),
                  "One row per (sweep point, system, training seed, test duration).")
+
+
+def read_sweep(path: str | os.PathLike) -> pd.DataFrame:
+    """Read and validate a ``sweep.csv``; its swept keys are the columns before ``point``."""
+    path = Path(path)
+    if not path.is_file():
+        raise RisjamError(f"missing sweep CSV: {path}")
+    try:
+        header = list(pd.read_csv(path, nrows=0).columns)
+    except Exception as exc:  # pandas raises many types for corrupt files
+        raise RisjamError(f"corrupt CSV {path}: {exc}") from None
+    if "point" not in header:
+        raise RisjamError(f"{path}: not a sweep table (no 'point' column)")
+    return read_table(path, sweep_table(header[: header.index("point")]))
 
 
 TABLES = {t.name: t for t in (TRAIN, TEST_EPISODES, TEST_STEPS, LANDMARKS)}

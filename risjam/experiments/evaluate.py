@@ -22,7 +22,7 @@ from risjam.atomic import atomic_write_text
 from risjam.errors import RisjamError
 from risjam.experiments.rundir import provenance, read_config, system_of
 from risjam.schema import TEST_EPISODES, TEST_STEPS, write_table
-from risjam.scenario import scenario_from_record, scenario_for_test
+from risjam.scenario import Scenario, scenario_for_test, scenario_from_record
 
 TEST_STREAM = 2**31 - 1  # first entry of every test episode key; training keys start with the seed
 
@@ -80,12 +80,17 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
         raise RisjamError(f"{run_dir / 'config.json'}: no complete scenario ({exc})") from None
     if episodes <= 0 or not durations_s or any(t <= 0 for t in durations_s):
         raise RisjamError("test needs episodes > 0 and positive durations")
-    policy = load_policy(run_dir)
+    from risjam.baselines.systems import NON_LEARNED, flight_policy
+
+    learned = algo not in NON_LEARNED
+    policy = load_policy(run_dir) if learned else None
     jammers = list(jammers) if jammers else [tuple(base.q_jammer[:2])]
     ep_rows, step_rows = [], []
     for jx, jy in jammers:
         for dur in durations_s:
             sc = scenario_for_test(base, dur).replace(q_jammer=[float(jx), float(jy), float(base.q_jammer[2])])
+            if not learned:
+                policy = flight_policy(algo, sc, run_dir)  # fresh per rollout: it may plan for this T
             per_ep, traj = rollout(policy, algo, sc, episodes, trajectory_episodes)
             for i, seed in enumerate(policy.seeds):
                 ep_rows.append(pd.DataFrame({

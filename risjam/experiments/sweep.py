@@ -7,7 +7,8 @@ as one ensemble, then runs the test protocol; its run directory is
 
     <out>/runs/<system>/<key=value,key=value>/      (complete iff test/DONE exists)
 
-so a re-run skips finished points and resumes unfinished ones.  ``<out>/sweep.csv`` (schema :func:`sweep_table`) has
+so a re-run skips finished points and resumes unfinished ones.  Baseline 1 (no RIS) skips the ``--vary`` points that
+change only RIS keys (:data:`RIS_ONLY_KEYS`): they cannot change its result.  ``<out>/sweep.csv`` (schema :func:`sweep_table`) has
 one row per (point, system, seed, T): the swept keys as columns, with the value each point used, the test metrics
 averaged over the test episodes, and the median finishing distance (the ζ calibration rule's statistic).
 """
@@ -27,9 +28,13 @@ import pandas as pd
 from risjam.atomic import atomic_write_text
 from risjam.errors import RisjamError
 from risjam.experiments.profiles import Profile
-from risjam.schema import TEST_EPISODES, read_table, sweep_table, write_table
+from risjam.schema import TEST_EPISODES, read_sweep, read_table, sweep_table, write_table
 
 SWEEP_CSV = "sweep.csv"
+#: scenario keys that only act through the RIS: a point that varies only these is skipped for Baseline 1 (no RIS),
+#: whose result it cannot change.
+RIS_ONLY_KEYS = frozenset({"N", "n_x", "n_y", "spacing_wavelengths", "ris_geometry", "aoa_sign", "phase_bits",
+                           "kappa2", "beta_ris_db", "ris_fading", "q_ris"})
 
 
 # --------------------------------------------------------------------------------------------------------- the grid
@@ -124,6 +129,10 @@ def parse_systems(text: str) -> list[tuple[str, int]]:
         if algo not in ALGOS or not n.isdigit() or (algo == "baseline1") != (n == "0"):
             raise RisjamError(f"unknown system {name!r}: expected <algo>-N<n> with algo in {list(ALGOS)} "
                               "(baseline1-N0 has no RIS)")
+        if algo != "baseline1":
+            from risjam.scenario import load_scenario
+
+            load_scenario(N=int(n))  # N must be a valid array size
         out.append((algo, int(n)))
     if not out:
         raise RisjamError("--systems is empty")
@@ -154,6 +163,8 @@ def run_sweep_grid(systems: Sequence[tuple[str, int]], grid: Mapping[str, list[s
         sc = {**base_sc, **{k: v for k, v in p.items() if _kind(k) == "scenario"}}
         hp = {**base_hp, **{k: v for k, v in p.items() if _kind(k) == "hp"}}
         for algo, n in systems:
+            if algo == "baseline1" and p and set(p) - set(grid) and set(p) - set(grid) <= RIS_ONLY_KEYS:
+                continue  # a --vary point of RIS-only keys cannot change a system without RIS
             run_parent = out / "runs" / system_name(algo, n) / point_name(p)
             jobs.append(Job(name=f"{system_name(algo, n)}/{point_name(p)}", fn=sweep_job,
                             kwargs={"algo": algo, "n": n, "scenario_overrides": sc, "hp_overrides": hp,
@@ -174,7 +185,7 @@ def run_sweep_grid(systems: Sequence[tuple[str, int]], grid: Mapping[str, list[s
     echo(f"sweep: {len(pts)} points x {len(systems)} systems, seeds {list(prof.seeds)}, "
          f"{prof.episodes} episodes -> {out}")
     report = run_sweep(jobs, executor=executor, max_workers=max_workers, address=address, on_event=on_event)
-    table = gather(out, list(grid) + list(vary))
+    table = gather(out, list(grid), list(vary))
     echo(f"sweep finished in {time.monotonic() - start:.1f} s; {len(table)} rows in {out / SWEEP_CSV}")
     if report.failed:
         raise RisjamError("failed sweep points: " + "; ".join(f"{k}: {v}" for k, v in report.failed.items()))
@@ -191,11 +202,12 @@ def _recorded_value(config: Mapping[str, Any], key: str) -> str:
     return str(value).lower() if isinstance(value, bool) else str(value)
 
 
-def gather(out: str | Path, keys: Sequence[str]) -> pd.DataFrame:
+def gather(out: str | Path, grid_keys: Sequence[str], vary_keys: Sequence[str] = ()) -> pd.DataFrame:
     """Summarise every complete run under ``out/runs`` into ``out/sweep.csv`` (atomically) and return it."""
     from risjam.experiments.rundir import read_config
 
     out = Path(out)
+    keys = [*grid_keys, *vary_keys]
     table = sweep_table(keys)
     rows = []
     for done in sorted((out / "runs").glob("*/*/test/DONE")):
@@ -203,12 +215,15 @@ def gather(out: str | Path, keys: Sequence[str]) -> pd.DataFrame:
         config = read_config(run)
         eps = read_table(run / "test" / "episodes.csv", TEST_EPISODES)
         values = {k: _recorded_value(config, k) for k in keys}
+        varied = [k for k in vary_keys if any(part.startswith(f"{k}=") for part in run.name.split(","))]
         for (algo, n, seed, dur), g in eps.groupby(["algo", "n_elements", "seed", "duration_s"]):
-            rows.append({**values, "algo": algo, "n_elements": n, "seed": seed, "duration_s": dur,
+            rows.append({**values, "point": run.name, "varied": varied[0] if varied else "none", "algo": algo,
+                         "n_elements": n, "seed": seed, "duration_s": dur,
                          "episodes": len(g), "mean_rate": g.mean_rate.mean(),
                          "final_distance": float(np.median(g.final_distance)),
                          "mean_final_distance": g.final_distance.mean(), "reached": g.reached.mean(),
-                         "train_episodes": int(config["profile"]["episodes"])})
+                         "train_episodes": int(config["profile"]["episodes"]),
+                         "goal_radius_m": float(config["scenario"]["goal_radius_m"])})
     df = pd.DataFrame(rows, columns=list(table.columns))
     write_table(df, out / SWEEP_CSV, table)
-    return read_table(out / SWEEP_CSV, table)
+    return read_sweep(out / SWEEP_CSV)

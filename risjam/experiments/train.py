@@ -50,18 +50,11 @@ def system_scenario(algo: str, scenario):
 
 
 def make_sim(algo: str, scenario):
-    """BatchSim for ``algo``; Baseline 2 sets the phases with the Dinkelbach solver under perfect CSI (Sec. V)."""
+    """BatchSim for ``algo``; Baseline 2 (and the other perfect-CSI systems) set the phases by their own solver."""
+    from risjam.baselines.systems import phase_solver_for
     from risjam.sim.batch import BatchSim
 
-    if algo == "baseline2":
-        from risjam.baselines.dinkelbach import optimal_phases  # lazy: heavy optional module
-
-        def solver(channels, theta_prev):
-            return optimal_phases(channels, scenario.p_bs_w, scenario.p_jam_w, scenario.noise_w, solver="batched",
-                                  theta0=theta_prev)
-
-        return BatchSim(scenario, phase_solver=solver)
-    return BatchSim(scenario)
+    return BatchSim(scenario, phase_solver=phase_solver_for(algo, scenario))
 
 
 def _after_episode(episode: int) -> None:

@@ -21,7 +21,7 @@ from risjam.figures.style import close, to_bytes
 from risjam.figures.testing import fig7, fig8, fig9, fig10
 from risjam.figures.training import fig4
 from risjam.figures.trajectory import fig5, fig6
-from risjam.schema import LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN, Table, read_table
+from risjam.schema import LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN, Table, read_sweep, read_table
 
 #: figure id -> (function, tables it reads, in argument order).
 #: Figs 7-10 also take the landmarks' jammer, when landmarks.csv exists, as the nominal position: with robustness
@@ -38,6 +38,8 @@ FIGURES: dict[str, tuple[Callable[..., Figure], tuple[Table, ...]]] = {
     "11": (fig11, (TEST_EPISODES, LANDMARKS)),
 }
 FORMATS = ("pdf", "png")
+#: figures of a sweep directory (``sweep.csv``), not part of "all"
+SWEEP_FIGURES = ("sensitivity",)
 
 
 def figure_ids(figs: str | int | Iterable[str | int] = "all") -> list[str]:
@@ -47,8 +49,8 @@ def figure_ids(figs: str | int | Iterable[str | int] = "all") -> list[str]:
     out: list[str] = []
     for f in figs:
         fid = str(f).strip().lower().removeprefix("fig")
-        if fid not in FIGURES:
-            raise RisjamError(f"unknown figure id {f!r} (known: {', '.join(FIGURES)})")
+        if fid not in FIGURES and fid not in SWEEP_FIGURES:
+            raise RisjamError(f"unknown figure id {f!r} (known: {', '.join([*FIGURES, *SWEEP_FIGURES])})")
         if fid not in out:
             out.append(fid)
     return out
@@ -64,6 +66,18 @@ def render(
     cache: dict[str, pd.DataFrame] = {}
     rendered: list[tuple[Path, bytes]] = []
     for fid in ids:
+        if fid == "sensitivity":
+            from risjam.figures.sensitivity import sensitivity
+
+            try:
+                fig = sensitivity(read_sweep(results_dir / "sweep.csv"))
+            except RisjamError as exc:
+                raise RisjamError(f"sensitivity: {exc}") from None
+            try:
+                rendered += [(out_dir / f"sensitivity.{fmt}", to_bytes(fig, fmt)) for fmt in FORMATS]
+            finally:
+                close(fig)
+            continue
         func, tables = FIGURES[fid]
         args = []
         for table in tables:

@@ -133,6 +133,8 @@ class BatchSim:
         channels = ch.channels_from_draws(self.q, sc, self._draw(), self._static)
         gamma = ch.sinr(channels, self.theta, sc.p_bs_w, sc.p_jam_w, sc.noise_w)
         self.last_channels, self.last_sinr = channels, gamma  # the initial slot (the Gymnasium reset info)
+        if self.phase_solver is not None and hasattr(self.phase_solver, "reset"):
+            self.phase_solver.reset(channels)  # stateful solvers (e.g. CSI of the previous slot) start per episode
         return observation(self.q, self.v, gamma, sc)
 
     def phases_from_action(self, action: np.ndarray) -> np.ndarray:

@@ -1,0 +1,63 @@
+"""Systems that fly the test protocol without a trained actor: how each one acts, and how it sets the RIS phases.
+
+Every system is named by its ``algo`` (the column that tells systems apart in every table):
+
+* learned (a ``policy.pt`` in the run directory): ``td3``, ``ddpg``, ``baseline1``, ``baseline2``;
+* non-learned (a run directory with ``config.json`` and no policy): the reference flights ``straight``,
+  ``straight-cophase``, ``straight-dinkelbach`` (:mod:`risjam.baselines.references`) and the model-based planner
+  ``baseline3`` (:mod:`risjam.baselines.planner`).
+
+A *flight policy* has the interface of a trained one, ``seeds`` and ``act(obs (S, B, obs_dim)) -> (S, B, act_dim)``,
+and is built fresh for every test rollout (it may keep per-slot state, e.g. an open-loop acceleration schedule).
+A *phase solver* (``BatchSim(phase_solver=...)``) sets θ from the slot's channels; if it has a ``reset(channels)``
+method, ``BatchSim.reset`` calls it with the initial slot's channels.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+from risjam.scenario import Scenario
+
+LEARNED = ("td3", "ddpg", "baseline1", "baseline2")
+REFERENCES = ("straight", "straight-cophase", "straight-dinkelbach")
+PLANNED = ("baseline3",)
+NON_LEARNED = REFERENCES + PLANNED
+#: systems whose phases come from Dinkelbach's per-slot optimum under perfect CSI (Baseline 2's solver)
+DINKELBACH_PHASES = ("baseline2", "baseline3", "straight-dinkelbach")
+
+
+def dinkelbach_solver(scenario: Scenario) -> Callable:
+    """Baseline 2's phase solver: per-slot optimal θ under perfect CSI, warm-started from the previous slot."""
+    from risjam.baselines.dinkelbach import optimal_phases  # lazy: heavy optional module
+
+    def solver(channels, theta_prev):
+        return optimal_phases(channels, scenario.p_bs_w, scenario.p_jam_w, scenario.noise_w, solver="batched",
+                              theta0=theta_prev)
+
+    return solver
+
+
+def phase_solver_for(algo: str, scenario: Scenario) -> Callable | None:
+    """The phase solver of ``algo`` (None: the action's first N entries set θ, or there is no RIS)."""
+    if algo in DINKELBACH_PHASES:
+        return dinkelbach_solver(scenario)
+    if algo == "straight-cophase":
+        from risjam.baselines.references import CoPhaseSolver
+
+        return CoPhaseSolver()
+    return None
+
+
+def flight_policy(algo: str, scenario: Scenario, run_dir: Path) -> Any:
+    """A fresh flight policy of the non-learned system ``algo`` for one test rollout on ``scenario``."""
+    if algo in REFERENCES:
+        from risjam.baselines.references import straight_policy
+
+        return straight_policy(scenario, with_phases=algo == "straight")
+    if algo in PLANNED:
+        from risjam.baselines.planner import planned_policy
+
+        return planned_policy(scenario, run_dir)
+    raise KeyError(algo)
