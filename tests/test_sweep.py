@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
@@ -120,3 +121,41 @@ def test_seed_interval_against_closed_form():
     rng = np.random.default_rng(0)
     hits = sum(lo <= 0 <= hi for _, lo, hi in (seed_ci(rng.standard_normal(3)) for _ in range(2000)))
     assert abs(hits / 2000 - 0.95) < 0.02
+
+
+def _synthetic(values, dists, rates=None, key="zeta"):
+    rows = []
+    for v, ds in zip(values, dists):
+        for seed, d in enumerate(ds):
+            rows.append({key: v, "point": f"{key}={v}", "varied": "none", "algo": "td3", "n_elements": 20,
+                         "seed": seed, "duration_s": 30.0, "episodes": 10, "mean_rate": 1.0 if rates is None else
+                         rates[seed], "final_distance": d, "mean_final_distance": d, "reached": 0.0,
+                         "train_episodes": 5, "goal_radius_m": 10.0})
+    return pd.DataFrame(rows)
+
+
+def test_calibration_rule_picks_the_smallest_value_meeting_two_of_three():
+    from risjam.experiments.sweep import calibrate
+
+    df = _synthetic(["1", "3", "10", "30"], [[80, 90, 85], [5, 30, 40], [4, 9, 40], [2, 3, 4]])
+    value, table = calibrate(df, "zeta")
+    assert value == "10"  # "3" has one seed within 10 m, "10" has two
+    assert table.seeds_within_radius.tolist() == [0, 1, 2, 3]
+    value, _ = calibrate(_synthetic(["1", "3"], [[80, 90, 85], [50, 30, 40]]), "zeta")
+    assert value is None
+
+
+def test_choice_effect_is_welch_difference_of_seed_means():
+    from scipy import stats
+
+    from risjam.experiments.sweep import choice_effects
+
+    base = _synthetic(["bs"], [[10, 20, 30]], rates=[1.0, 2.0, 3.0], key="ju_rician")
+    alt = _synthetic(["jammer"], [[40, 50, 90]], rates=[2.0, 2.5, 4.5], key="ju_rician").assign(varied="ju_rician")
+    eff = choice_effects(pd.concat([base, alt], ignore_index=True)).iloc[0]
+    x, y = np.array([2.0, 2.5, 4.5]), np.array([1.0, 2.0, 3.0])
+    ref = stats.ttest_ind(x, y, equal_var=False)
+    ci = ref.confidence_interval(0.95)
+    assert np.isclose(eff.d_rate, x.mean() - y.mean())
+    assert np.isclose(eff.d_rate_lo, ci.low) and np.isclose(eff.d_rate_hi, ci.high)
+    assert eff.key == "ju_rician" and eff.value == "jammer" and eff.default == "bs"

@@ -227,3 +227,75 @@ def gather(out: str | Path, grid_keys: Sequence[str], vary_keys: Sequence[str] =
     df = pd.DataFrame(rows, columns=list(table.columns))
     write_table(df, out / SWEEP_CSV, table)
     return read_sweep(out / SWEEP_CSV)
+
+
+# -------------------------------------------------------------------------------------------------------- analysis
+def calibrate(sweep: pd.DataFrame, key: str, algo: str = "td3", n_elements: int = 20, duration_s: float = 30.0,
+              min_seeds: int = 2) -> tuple[str | None, pd.DataFrame]:
+    """The smallest value of ``key`` at which at least ``min_seeds`` seeds of the system end, in the median over the
+    test episodes at T = ``duration_s``, within the goal radius (eq. 1b); None if no value does.  Also returns the
+    per-value table (seeds reaching, seeds, median distances) the decision rests on."""
+    df = sweep[(sweep.algo == algo) & (sweep.n_elements == n_elements) & np.isclose(sweep.duration_s, duration_s)]
+    if df.empty:
+        raise RisjamError(f"no sweep rows for {algo}-N{n_elements} at T = {duration_s:g} s")
+    rows = []
+    for value, g in df.groupby(key):
+        ok = g.final_distance <= g.goal_radius_m
+        rows.append({key: value, "seeds": len(g), "seeds_within_radius": int(ok.sum()),
+                     "median_distances_m": " / ".join(f"{d:.1f}" for d in g.sort_values("seed").final_distance),
+                     "mean_rate": float(g.mean_rate.mean()), "meets_rule": bool(ok.sum() >= min_seeds)})
+    table = pd.DataFrame(rows)
+    table = table.iloc[np.argsort(table[key].astype(float).to_numpy())].reset_index(drop=True)
+    passing = table[table.meets_rule]
+    return (None if passing.empty else str(passing[key].iloc[0])), table
+
+
+def choice_effects(sweep: pd.DataFrame, duration_s: float = 30.0, level: float = 0.95) -> pd.DataFrame:
+    """Per system and ``--vary`` point: the change of mean rate and median finishing distance against the default
+    point, difference of seed means with a Welch t interval (seeds are independent training runs at each point, so
+    they are not paired)."""
+    from scipy import stats
+
+    df = sweep[np.isclose(sweep.duration_s, duration_s)]
+    base = df[df.varied == "none"]
+    rows = []
+    for (point, varied, algo, n), g in df[df.varied != "none"].groupby(["point", "varied", "algo", "n_elements"]):
+        b = base[(base.algo == algo) & (base.n_elements == n)]
+        if b.empty:
+            continue
+        row = {"system": system_name(algo, int(n)), "key": varied, "value": str(g[varied].iloc[0]),
+               "default": str(b[varied].iloc[0]), "seeds": len(g)}
+        for metric, name in (("mean_rate", "rate"), ("final_distance", "distance")):
+            x, y = g[metric].to_numpy(float), b[metric].to_numpy(float)
+            d = x.mean() - y.mean()
+            vx, vy = x.var(ddof=1) / x.size, y.var(ddof=1) / y.size
+            dof = (vx + vy) ** 2 / (vx**2 / (x.size - 1) + vy**2 / (y.size - 1)) if vx + vy > 0 else np.inf
+            half = float(stats.t.ppf(0.5 + level / 2, dof) * np.sqrt(vx + vy)) if vx + vy > 0 else 0.0
+            row.update({f"{name}_default": y.mean(), f"{name}": x.mean(), f"d_{name}": d,
+                        f"d_{name}_lo": d - half, f"d_{name}_hi": d + half})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _main(argv: Sequence[str] | None = None) -> None:
+    """``python -m risjam.experiments.sweep DIR [--calibrate KEY]``: the markdown tables of a sweep (REPORT input)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=_main.__doc__)
+    ap.add_argument("sweep_dir", type=Path)
+    ap.add_argument("--calibrate", help="print the calibration rule's table for this --grid key")
+    args = ap.parse_args(argv)
+    from risjam.experiments.markdown import markdown_table
+
+    df = read_sweep(args.sweep_dir / SWEEP_CSV)
+    if args.calibrate:
+        value, table = calibrate(df, args.calibrate)
+        print(markdown_table(table, ".2f"))
+        print(f"\nsmallest {args.calibrate} meeting the rule: {value}")
+    effects = choice_effects(df)
+    if not effects.empty:
+        print(markdown_table(effects, ".2f"))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    _main()
