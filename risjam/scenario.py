@@ -58,6 +58,11 @@ class Scenario:
     p_jam_dbm: float
     ju_rician: str
     ris_fading: str
+    # jammer motion (test-time extension; "static" is the paper's fixed jammer)
+    jammer_motion: str
+    jammer_speed_mps: float
+    jammer_memory: float
+    jammer_patrol_radius_m: float
     # mobility
     v_min: float
     v_max: float
@@ -153,7 +158,8 @@ ALIASES = ("N",)  # N=40 -> n_x=5, n_y=8 (the paper's 5 x N/5 arrays)
 
 
 _CHOICES = {"ris_geometry": ("paper", "xz"), "aoa_sign": ("paper", "consistent"), "ju_rician": ("bs", "jammer"),
-            "ris_fading": ("episode", "slot"), "test_slots": ("paper", "fixed_delta")}
+            "ris_fading": ("episode", "slot"), "test_slots": ("paper", "fixed_delta"),
+            "jammer_motion": ("static", "gauss_markov", "patrol")}
 
 
 def _validate(s: Scenario) -> None:
@@ -188,6 +194,12 @@ def _validate(s: Scenario) -> None:
             raise bad(key, "must be " + " or ".join(repr(c) for c in choices))
     if not 0 <= s.phase_bits <= 16:
         raise bad("phase_bits", "must be 0 (continuous) or 1..16 bits")
+    if s.jammer_speed_mps < 0:
+        raise bad("jammer_speed_mps", "must be >= 0")
+    if not 0 <= s.jammer_memory <= 1:
+        raise bad("jammer_memory", "must be in [0, 1]")
+    if not s.jammer_patrol_radius_m > 0:
+        raise bad("jammer_patrol_radius_m", "must be > 0")
     if s.zeta < 0 or s.start_jitter_m < 0 or s.goal_radius_m < 0:
         key = "zeta" if s.zeta < 0 else "start_jitter_m" if s.start_jitter_m < 0 else "goal_radius_m"
         raise bad(key, "must be >= 0")
@@ -301,9 +313,11 @@ def load_scenario(overrides: Mapping[str, Any] | Iterable[str] | None = None, pa
 
 
 #: Keys added after the first release, with the value that reproduces the model before they existed (no floor,
-#: B-R/J-R redrawn every slot, δ kept in tests, ...): a run recorded without them is re-created as it was trained.
+#: B-R/J-R redrawn every slot, δ kept in tests, a static jammer, ...): a run recorded without them is re-created as it
+#: was trained.  The jammer-motion parameters are no-ops while ``jammer_motion = "static"`` (they take the defaults).
 LEGACY_VALUES: dict[str, Any] = {"z_min_m": -1e9, "ris_fading": "slot", "aoa_sign": "paper", "ju_rician": "bs",
-                                 "test_slots": "fixed_delta", "phase_bits": 0}
+                                 "test_slots": "fixed_delta", "phase_bits": 0, "jammer_motion": "static",
+                                 "jammer_speed_mps": 5.0, "jammer_memory": 0.7, "jammer_patrol_radius_m": 20.0}
 
 
 def scenario_from_record(record: Mapping[str, Any]) -> Scenario:

@@ -176,3 +176,146 @@ def write_table(df: pd.DataFrame, path: str | os.PathLike, table: Table) -> Path
     out = validate(df, table, where=str(path))
     atomic_write_text(path, out.to_csv(index=False, float_format="%.10g"))
     return path
+
+
+# --- beyond the paper (risjam.experiments.beyond, Figs 12-15): test-time experiments, one row per test episode ---
+_BEYOND_OUTCOME = {
+    "episode": "int64",  # 0-based test episode (fading key (TEST_STREAM, episode), as in test_episodes)
+    "mean_rate": "float64",  # (1/T_w) sum_t R_U^t, bit/s/Hz
+    "sum_rate": "float64",  # sum_t R_U^t
+    "final_distance": "float64",  # ||q_{T_w} - q_F||, m
+    "reached": "int64",  # 1 if final_distance <= the scenario's goal radius
+}
+
+BEYOND_CSI = Table(
+    "beyond_csi",
+    {
+        "algo": "string",  # baseline2 (its flight policy with the imperfect-CSI phase solver)
+        "n_elements": "int64",
+        "seed": "int64",
+        "duration_s": "float64",
+        "impairment": "string",  # nmse_db (estimation error, fresh CSI) | delay_slots (exact CSI k slots old)
+        "level": "float64",  # NMSE eps^2 in dB, or the delay k in slots
+        **_BEYOND_OUTCOME,
+    },
+    ("algo", "n_elements", "seed", "duration_s", "impairment", "level", "episode"),
+    "Fig 12: Baseline 2 under imperfect (NMSE) or outdated (delay) CSI; one row per (impairment level, seed, episode).",
+)
+
+BEYOND_PHASE_BITS = Table(
+    "beyond_phase_bits",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",
+        "trained_phase_bits": "int64",  # phase_bits the policy was trained with (0 = continuous)
+        "phase_bits": "int64",  # phase_bits of the test (0 = continuous)
+        "duration_s": "float64",
+        **_BEYOND_OUTCOME,
+    },
+    ("algo", "n_elements", "seed", "trained_phase_bits", "phase_bits", "duration_s", "episode"),
+    "Fig 13: every RIS system tested with b-bit phase shifters; one row per (system, seed, b, episode).",
+)
+
+BEYOND_JAMMER_MOTION = Table(
+    "beyond_jammer_motion",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",
+        "duration_s": "float64",
+        "jammer_motion": "string",  # static | gauss_markov | patrol (scenario key of the test)
+        "jammer_speed_mps": "float64",  # the test's motion parameters (unused by static)
+        "jammer_memory": "float64",
+        "jammer_patrol_radius_m": "float64",
+        **_BEYOND_OUTCOME,
+    },
+    ("algo", "n_elements", "seed", "duration_s", "jammer_motion", "jammer_speed_mps", "jammer_memory",
+     "jammer_patrol_radius_m", "episode"),
+    "Fig 14: every system tested against a moving jammer; one row per (system, seed, motion model, episode).",
+)
+
+BEYOND_RIS_SIZE = Table(
+    "beyond_ris_size",
+    {
+        "algo": "string",  # straight | straight-cophase | straight-dinkelbach | baseline2 (replayed flight)
+        "n_elements": "int64",  # N = n_x * n_y of the test
+        "n_x": "int64",
+        "n_y": "int64",
+        "flight": "string",  # whose flight: "straight", or "baseline2-N<n>" (Baseline 2's trained flight, replayed)
+        "seed": "int64",
+        "duration_s": "float64",
+        **_BEYOND_OUTCOME,
+    },
+    ("algo", "n_x", "n_y", "flight", "seed", "duration_s", "episode"),
+    "Fig 15: the phase settings along a fixed flight for RIS sizes N = n_x n_y; one row per (system, N, seed, episode).",
+)
+
+BEYOND_TABLES = {t.name: t for t in (BEYOND_CSI, BEYOND_PHASE_BITS, BEYOND_JAMMER_MOTION, BEYOND_RIS_SIZE)}
+
+# --- verdict tables of risjam.experiments.claims (claims.csv, goal_reach.csv, convergence.csv) ---
+CLAIMS = Table(
+    "claims",
+    {
+        "claim_id": "string",
+        "group": "string",  # paper (a claim of Sec. V) | reference (a learned system vs the co-phased straight flight)
+        "figure": "string",  # where the paper makes the claim
+        "statement": "string",  # the paper's words, shortened
+        "metric": "string",  # mean_rate | final_distance | reached | final_level | conv95_episode
+        "duration": "string",  # "T=30 s", "mean over T=5-40 s", "slope over T=5-40 s" or "training"
+        "system_a": "string",  # side A: a system or a contrast ("td3 N=40 - ddpg N=40")
+        "system_b": "string",  # side B ("0" for a slope)
+        "paper_direction": "string",  # ">" : the paper says A > B; "<" : A < B
+        "seeds_a": "int64",  # training seeds behind side A (the smallest over its systems)
+        "seeds_b": "int64",
+        "mean_a": "float64",  # side A: weighted sum of the systems' means over seeds of their per-seed scores
+        "mean_b": "float64",
+        "diff": "float64",  # mean_a - mean_b
+        "ci_lo": "float64",  # 95 % two-stage bootstrap CI of diff; -inf/inf if a learned system has one seed
+        "ci_hi": "float64",
+        "iqm_a": "float64",  # the same with interquartile means over seeds
+        "iqm_b": "float64",
+        "iqm_diff": "float64",
+        "p_improve": "float64",  # P(a seed of A beats a seed of B in the paper's direction), ties 1/2
+        "verdict": "string",  # Reproduced | Contradicted | Inconclusive (reference: Better | Worse | Inconclusive)
+    },
+    ("claim_id",),
+    "One row per pairwise claim: difference over training seeds, bootstrap CI, P(improvement), verdict.",
+)
+
+GOAL_REACH = Table(
+    "goal_reach",
+    {
+        "system": "string",
+        "algo": "string",
+        "n_elements": "int64",
+        "duration_s": "float64",
+        "seeds": "int64",
+        "episodes": "int64",  # test episodes per seed
+        "reached": "float64",  # mean over seeds of the fraction of test episodes ending within the goal radius (1b)
+        "ci_lo": "float64",  # 95 % two-stage bootstrap CI, clipped to [0, 1] (so [0, 1] for a single learned seed)
+        "ci_hi": "float64",
+        "seed_min": "float64",  # smallest / largest per-seed fraction
+        "seed_max": "float64",
+    },
+    ("algo", "n_elements", "duration_s"),
+    "Which systems respect (1b): per system, the fraction of test episodes reaching q_F at one T.",
+)
+
+CONVERGENCE = Table(
+    "convergence",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",
+        "episodes": "int64",  # training episodes of the seed
+        "window": "int64",  # w of the trailing mean
+        "max_reward_episode": "int64",  # episode of the largest per-episode reward (the paper's statistic)
+        "max_reward": "float64",
+        "conv95_episode": "int64",  # first episode where the trailing mean covers 95 % of its initial-to-final rise
+        "initial_level": "float64",  # mean reward of the first w episodes
+        "final_level": "float64",  # mean reward of the last w episodes
+    },
+    ("algo", "n_elements", "seed"),
+    "Per-seed convergence statistics of the training curves (risjam.figures.data.convergence_stats).",
+)

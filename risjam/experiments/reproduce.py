@@ -1,7 +1,10 @@
-"""`reproduce-all`: train the six systems of Fig 4, test them, gather tidy CSVs, render Figs 4-11, summarise.
+"""`reproduce-all`: train the six systems of Fig 4, fly the three reference flights, test all of them with the same
+protocol, gather tidy CSVs, render Figs 4-11, summarise.
 
 Each system is one sweep job writing its own run directory ``<out>/runs/<algo>-N<n>/``; the job is complete iff
 ``test/DONE`` exists, so a re-run after an interruption (or from a committed ``results/``) only does what is missing.
+The references (``straight``, ``straight-cophase``, ``straight-dinkelbach``, :mod:`risjam.baselines.references`) need
+no training: their job writes ``config.json`` and runs the test protocol (seconds).
 """
 
 from __future__ import annotations
@@ -17,9 +20,13 @@ from risjam.experiments.rundir import mark_complete
 from risjam.schema import LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN, read_table, write_table
 
 # (algo, N) of Fig 4 (a)-(f); Baseline 1 has no RIS.
-SYSTEMS: tuple[tuple[str, int], ...] = (
+TRAINED_SYSTEMS: tuple[tuple[str, int], ...] = (
     ("td3", 20), ("td3", 40), ("baseline2", 20), ("ddpg", 20), ("ddpg", 40), ("baseline1", 20),
 )
+# The non-learning reference flights (straight to q_F, θ = 0 / co-phased / Dinkelbach), on the N = 20 RIS.
+REFERENCE_SYSTEMS: tuple[tuple[str, int], ...] = (("straight", 20), ("straight-cophase", 20), ("straight-dinkelbach", 20))
+# Everything reproduce-all runs by default (and the names its --systems option accepts).
+SYSTEMS: tuple[tuple[str, int], ...] = TRAINED_SYSTEMS + REFERENCE_SYSTEMS
 # Jammer positions (x, y) for the robustness extension (Fig 11), besides the trained one; chosen around the BS at
 # distances 30-85 m, none used in training.
 ROBUSTNESS_JAMMERS: tuple[tuple[float, float], ...] = ((-60.0, -60.0), (10.0, -40.0), (-40.0, 10.0))
@@ -30,14 +37,24 @@ def run_name(algo: str, n: int) -> str:
 
 
 def system_job(algo: str, n: int, profile: dict, scenario_overrides: dict, runs_dir: str) -> str:
-    """Train (resuming whatever exists) and test one system; a top-level function so worker processes can run it."""
+    """Train (resuming whatever exists) and test one system; a top-level function so worker processes can run it.
+
+    A reference flight has nothing to train: its run directory is created and tested with the same protocol (same
+    durations, test episodes and fading keys) as the trained systems.
+    """
+    from risjam.baselines.systems import REFERENCES
     from risjam.experiments.evaluate import evaluate
     from risjam.experiments.train import train
     from risjam.scenario import load_scenario
 
     prof = Profile(**{**profile, "seeds": tuple(profile["seeds"]), "durations_s": tuple(profile["durations_s"])})
     scenario = load_scenario({**scenario_overrides, "N": n})
-    run = train(algo, scenario, prof, Path(runs_dir), resume=True, progress=False, run_name=run_name(algo, n))
+    if algo in REFERENCES:
+        from risjam.baselines.references import reference_run
+
+        run = reference_run(algo, scenario, Path(runs_dir), name=run_name(algo, n))
+    else:
+        run = train(algo, scenario, prof, Path(runs_dir), resume=True, progress=False, run_name=run_name(algo, n))
     jammers = None
     if algo in ("td3", "ddpg"):
         jammers = [tuple(scenario.q_jammer[:2]), *ROBUSTNESS_JAMMERS]

@@ -256,14 +256,22 @@ def choice_effects(sweep: pd.DataFrame, duration_s: float = 30.0, level: float =
     they are not paired)."""
     from scipy import stats
 
+    from risjam.schema import SWEEP_METRICS
+
     df = sweep[np.isclose(sweep.duration_s, duration_s)]
+    keys = [c for c in df.columns if c not in SWEEP_METRICS]
     base = df[df.varied == "none"]
     rows = []
     for (point, varied, algo, n), g in df[df.varied != "none"].groupby(["point", "varied", "algo", "n_elements"]):
-        b = base[(base.algo == algo) & (base.n_elements == n)]
+        same = np.ones(len(base), dtype=bool)
+        for k in keys:
+            if k != varied:  # the default point with the same --grid values
+                same &= (base[k] == g[k].iloc[0]).to_numpy()
+        b = base[same & (base.algo == algo).to_numpy() & (base.n_elements == n).to_numpy()]
         if b.empty:
             continue
-        row = {"system": system_name(algo, int(n)), "key": varied, "value": str(g[varied].iloc[0]),
+        grid = "".join(f", {k}={g[k].iloc[0]}" for k in keys if k != varied and base[k].nunique() > 1)
+        row = {"system": system_name(algo, int(n)) + grid, "key": varied, "value": str(g[varied].iloc[0]),
                "default": str(b[varied].iloc[0]), "seeds": len(g)}
         for metric, name in (("mean_rate", "rate"), ("final_distance", "distance")):
             x, y = g[metric].to_numpy(float), b[metric].to_numpy(float)

@@ -170,3 +170,45 @@ def summarize(df: pd.DataFrame, column: str, by: Sequence[str] = ("duration_s",)
         mean, lo, hi = bootstrap_mean_ci(g[column].to_numpy(float), groups=g["seed"].to_numpy() if "seed" in g else None)
         out.append((*vals, len(g), mean, lo, hi, float(g[column].std(ddof=1)) if len(g) > 1 else 0.0))
     return pd.DataFrame(out, columns=[*by, "n", "mean", "lo", "hi", "std"])
+
+
+# ------------------------------------------------------------------------------------------- convergence statistics
+CONVERGENCE_FRACTION = 0.95
+MAX_WINDOW = 100
+
+
+def smoothing_window(episodes: int) -> int:
+    """Window w of the convergence statistics: a tenth of the training, at most 100 episodes (the paper's 3000-episode
+    runs: w = 100), at least 1."""
+    return int(max(1, min(MAX_WINDOW, episodes // 10)))
+
+
+def trailing_mean(rewards: np.ndarray, window: int) -> np.ndarray:
+    """s_i = mean of r_{i-w+1..i} (the first w-1 episodes: the mean of those so far), along the last axis."""
+    r = np.asarray(rewards, dtype=float)
+    c = np.concatenate([np.zeros(r.shape[:-1] + (1,)), np.cumsum(r, axis=-1)], axis=-1)
+    i = np.arange(1, r.shape[-1] + 1)
+    lo = np.maximum(i - window, 0)
+    return (c[..., i] - c[..., lo]) / (i - lo)
+
+
+def convergence_stats(episodes: np.ndarray, rewards: np.ndarray) -> dict[str, float | int]:
+    """Convergence statistics of one seed's training curve (``episodes`` ascending, ``rewards`` per episode).
+
+    * ``max_reward_episode``: the episode of maximum per-episode reward (the statistic the paper quotes, "maximum
+      reward at the 654th episode"); it lands on one noisy episode and is not robust.
+    * ``conv95_episode``: the first episode i >= w at which the smoothed curve s_i (trailing mean over
+      w = :func:`smoothing_window` episodes) has covered 95 % of the rise from its initial level I = s_w (mean of the
+      first w episodes) to its final level F = s_E (mean of the last w episodes): s_i >= I + 0.95 (F - I).  Offset- and
+      scale-free (rewards may be negative); a curve that never rises above its start (F <= I) has converged at w.
+    """
+    ep = np.asarray(episodes)
+    r = np.asarray(rewards, dtype=float)
+    w = smoothing_window(r.size)
+    s = trailing_mean(r, w)
+    initial, final = float(s[w - 1]), float(s[-1])
+    threshold = initial + CONVERGENCE_FRACTION * (final - initial)
+    hit = np.nonzero(s[w - 1:] >= threshold - 1e-12 * max(1.0, abs(threshold)))[0]
+    k = int(np.argmax(r))
+    return {"episodes": int(r.size), "window": w, "max_reward_episode": int(ep[k]), "max_reward": float(r[k]),
+            "conv95_episode": int(ep[w - 1 + hit[0]]), "initial_level": initial, "final_level": final}

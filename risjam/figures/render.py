@@ -15,13 +15,15 @@ from matplotlib.figure import Figure
 
 from risjam.atomic import atomic_write_bytes
 from risjam.errors import RisjamError
+from risjam.figures.beyond import fig12, fig13, fig14, fig15
 from risjam.figures.data import landmark_jammer
 from risjam.figures.robustness import fig11
 from risjam.figures.style import close, to_bytes
 from risjam.figures.testing import fig7, fig8, fig9, fig10
 from risjam.figures.training import fig4
 from risjam.figures.trajectory import fig5, fig6
-from risjam.schema import LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN, Table, read_sweep, read_table
+from risjam.schema import (BEYOND_CSI, BEYOND_JAMMER_MOTION, BEYOND_PHASE_BITS, BEYOND_RIS_SIZE, LANDMARKS,
+                           TEST_EPISODES, TEST_STEPS, TRAIN, Table, read_sweep, read_table)
 
 #: figure id -> (function, tables it reads, in argument order).
 #: Figs 7-10 also take the landmarks' jammer, when landmarks.csv exists, as the nominal position: with robustness
@@ -36,7 +38,14 @@ FIGURES: dict[str, tuple[Callable[..., Figure], tuple[Table, ...]]] = {
     "9": (fig9, (TEST_EPISODES,)),
     "10": (fig10, (TEST_EPISODES,)),
     "11": (fig11, (TEST_EPISODES, LANDMARKS)),
+    "12": (fig12, (BEYOND_CSI, TEST_EPISODES)),
+    "13": (fig13, (BEYOND_PHASE_BITS,)),
+    "14": (fig14, (BEYOND_JAMMER_MOTION,)),
+    "15": (fig15, (BEYOND_RIS_SIZE, TEST_EPISODES)),
 }
+#: figures of the beyond-the-paper experiments (``risjam beyond ...``): "all" draws them only where their own table
+#: (the first they read) exists in the results directory
+OPTIONAL_FIGS = ("12", "13", "14", "15")
 FORMATS = ("pdf", "png")
 #: figures of a sweep directory (``sweep.csv``), not part of "all"
 SWEEP_FIGURES = ("sensitivity",)
@@ -63,6 +72,8 @@ def render(
     tables they need) into ``out_dir/figN.{pdf,png}``; returns the written paths."""
     ids = figure_ids(figs)
     results_dir, out_dir = Path(results_dir), Path(out_dir)
+    if isinstance(figs, str) and figs.strip().lower() == "all":
+        ids = [f for f in ids if f not in OPTIONAL_FIGS or (results_dir / f"{FIGURES[f][1][0].name}.csv").is_file()]
     cache: dict[str, pd.DataFrame] = {}
     rendered: list[tuple[Path, bytes]] = []
     for fid in ids:

@@ -10,6 +10,10 @@ Randomness: every fading link of episode i has its own stream ``default_rng((*ke
 the episode key and the link -- not on the batch, on N, or on whether the system has a RIS: Baseline 1, N = 20 and
 N = 40 see the same direct-link fading in the same episode (common random numbers).  With ``ris_fading = "episode"``
 the NLoS parts of h_BR, h_JR are drawn once at reset and held for the episode.
+
+A moving jammer (``jammer_motion`` other than ``"static"``) follows :func:`channels.jammer_track`, drawn at reset from
+its own stream (link ``"jammer"``); J-U and J-R follow it every slot.  ``"static"`` takes none of these code paths (the
+fixed-jammer results are unchanged bit for bit).  Link ``"csi"`` is reserved for phase solvers that draw CSI errors.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ POS_SCALE_M = 100.0  # observation scale of q_t - q_F
 LOG_SINR_CLIP = 10.0  # observation carries log10(γ) clipped to ±10
 FADING_CHUNK = 64  # slots of fading drawn per link and episode at a time (fixed: part of the random stream's definition)
 STREAM_TAG = 0x5EED  # separates the per-link streams (*key, STREAM_TAG, link) from any other use of an episode key
-LINK_IDS = {"start": 0, "bu": 1, "ju": 2, "br": 3, "jr": 4}
+LINK_IDS = {"start": 0, "bu": 1, "ju": 2, "br": 3, "jr": 4, "jammer": 5, "csi": 6}
 
 
 def episode_streams(key: int | Sequence[int], links: Sequence[str]) -> dict[str, np.random.Generator]:
@@ -47,6 +51,8 @@ def cscg(gens: Sequence[np.random.Generator], shape: tuple[int, ...]) -> np.ndar
     return draws.view(np.complex128)[..., 0]
 
 PhaseSolver = Callable[[dict, np.ndarray], np.ndarray]  # (channels, theta_prev (B, N)) -> theta (B, N)
+# Optional solver methods, called by reset in this order: bind(sim, keys) (a solver that reads the slot's geometry,
+# sim.q / sim.jammer_position, or draws per-episode randomness from the keys), then reset(initial channels).
 
 
 @dataclass
@@ -64,6 +70,7 @@ class StepResult:
     theta: np.ndarray  # (B, N) applied phases in [-π, π)
     channels: dict  # h_bu, h_ju (B,), h_br, h_jr, h_ru (B, N)
     done: bool  # the horizon T_w is reached (a time limit, not a terminal state)
+    jammer_position: np.ndarray | None = None  # (B, 3) where the jammer is in this slot
 
 
 def observation(q: np.ndarray, v: np.ndarray, gamma: np.ndarray, sc: Scenario) -> np.ndarray:
@@ -92,6 +99,8 @@ class BatchSim:
         self._widths = ch.link_widths(scenario)
         self._per_slot = [k for k in ch.LINKS if self._widths[k] and (k in ("bu", "ju") or scenario.ris_fading == "slot")]
         self._static = ch.ris_static(scenario) if scenario.ris else None
+        self._moving = scenario.jammer_motion != "static"
+        self._jammer_track: np.ndarray | None = None
         self.t = 0
         self.batch_size = 0
 
@@ -118,8 +127,9 @@ class BatchSim:
         if len(keys) == 0:
             raise RisjamError("BatchSim.reset needs at least one episode key")
         sc = self.sc
-        streams = [episode_streams(k, ("start", *ch.LINKS)) for k in keys]
-        self._rngs = {link: [st[link] for st in streams] for link in ("start", *ch.LINKS)}
+        links = ("start", *ch.LINKS, "jammer") if self._moving else ("start", *ch.LINKS)
+        streams = [episode_streams(k, links) for k in keys]
+        self._rngs = {link: [st[link] for st in streams] for link in links}
         self.batch_size = b = len(keys)
         jitter = np.zeros((b, 3))
         if sc.start_jitter_m > 0:
@@ -130,12 +140,25 @@ class BatchSim:
         self.t = 0
         self._held = {k: cscg(self._rngs[k], (self._widths[k],)) for k in ch.LINKS if k not in self._per_slot}
         self._refill()
-        channels = ch.channels_from_draws(self.q, sc, self._draw(), self._static)
+        self._jammer_track = ch.jammer_track(sc, self._rngs["jammer"], sc.n_steps) if self._moving else None
+        channels = ch.channels_from_draws(self.q, sc, self._draw(), self._static, self._jammer_at(0))
         gamma = ch.sinr(channels, self.theta, sc.p_bs_w, sc.p_jam_w, sc.noise_w)
         self.last_channels, self.last_sinr = channels, gamma  # the initial slot (the Gymnasium reset info)
+        if self.phase_solver is not None and hasattr(self.phase_solver, "bind"):
+            self.phase_solver.bind(self, keys)  # solvers that read the geometry (self.q, jammer_position) or the keys
         if self.phase_solver is not None and hasattr(self.phase_solver, "reset"):
             self.phase_solver.reset(channels)  # stateful solvers (e.g. CSI of the previous slot) start per episode
         return observation(self.q, self.v, gamma, sc)
+
+    def _jammer_at(self, t: int) -> np.ndarray | None:
+        """(B, 3) jammer positions of slot t of a moving jammer; None for the static one."""
+        return None if self._jammer_track is None else self._jammer_track[:, t]
+
+    @property
+    def jammer_position(self) -> np.ndarray:
+        """(B, 3) where the jammer is in the current slot."""
+        qj = self._jammer_at(self.t)
+        return np.broadcast_to(self.sc.q_jammer, (self.batch_size, 3)).copy() if qj is None else qj.copy()
 
     def phases_from_action(self, action: np.ndarray) -> np.ndarray:
         """θ = π a for the first N action entries, wrapped to [-π, π)."""
@@ -152,7 +175,8 @@ class BatchSim:
         action = np.clip(action, -1.0, 1.0)
         d_prev = np.linalg.norm(self.q - sc.q_goal, axis=-1)
         self.q, self.v, acc = mobility.step(self.q, self.v, sc.a_max * action[:, -3:], sc)
-        channels = ch.channels_from_draws(self.q, sc, self._draw(), self._static)
+        self.t += 1  # the new slot: self.q, jammer_position and the channels below are this slot's
+        channels = ch.channels_from_draws(self.q, sc, self._draw(), self._static, self._jammer_at(self.t))
         if self.phase_solver is not None:
             theta = wrap_phase(np.asarray(self.phase_solver(channels, self.theta), dtype=np.float64))
         else:
@@ -163,9 +187,8 @@ class BatchSim:
         r = ch.rate(gamma)
         d = np.linalg.norm(self.q - sc.q_goal, axis=-1)
         self.last_channels, self.last_sinr = channels, gamma
-        self.t += 1
         return StepResult(
             obs=observation(self.q, self.v, gamma, sc), reward=r + sc.zeta * (d_prev - d), rate=r, sinr=gamma,
             distance=d, position=self.q.copy(), velocity=self.v.copy(), acceleration=acc, theta=theta,
-            channels=channels, done=self.t >= sc.n_steps,
+            channels=channels, done=self.t >= sc.n_steps, jammer_position=self.jammer_position,
         )

@@ -124,18 +124,89 @@ def link_widths(sc: Scenario) -> dict[str, int]:
 
 
 def channels_from_draws(q: np.ndarray, sc: Scenario, w: dict[str, np.ndarray],
-                        static: RisStatic | None = None) -> dict[str, np.ndarray]:
+                        static: RisStatic | None = None, q_jammer: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """All channels of one slot at positions q (B,3) from CSCG draws w[link] (B, link_widths[link]).
 
-    ``static``: cached :func:`ris_static`.  Returns h_bu, h_ju (B,) and, with a RIS, h_br, h_jr, h_ru (B, N); without a RIS these are (B, 0).
+    ``static``: cached :func:`ris_static`.  ``q_jammer``: (B, 3) positions of a moving jammer (J-U and J-R then follow
+    it, :func:`jammer_ris_link`); None = the scenario's fixed jammer.  Returns h_bu, h_ju (B,) and, with a RIS, h_br,
+    h_jr, h_ru (B, N); without a RIS these are (B, 0).
     """
-    h_bu, h_ju = direct_links(q, sc, w["bu"][:, 0], w["ju"][:, 0])
+    h_bu, h_ju = direct_links(q, sc, w["bu"][:, 0], w["ju"][:, 0], q_jammer)
     if sc.ris:
         h_br, h_jr = ris_incident_links(sc, w["br"], w["jr"], static)
+        if q_jammer is not None:
+            h_jr = jammer_ris_link(q_jammer, sc, w["jr"])
         h_ru = ris_uav_link(q, sc)
     else:
         h_br = h_jr = h_ru = np.zeros((q.shape[0], 0), dtype=np.complex128)
     return {"h_bu": h_bu, "h_ju": h_ju, "h_br": h_br, "h_jr": h_jr, "h_ru": h_ru}
+
+
+def jammer_ris_link(q_jammer: np.ndarray, sc: Scenario, w_jr: np.ndarray) -> np.ndarray:
+    """h_JR of eq. (eq.path2) for jammers at q_jammer (B, 3): path loss, Rician mix and LoS response a_JR with
+    φ_JR = (q_J - q_R)/d_JR per row; w_jr: (B, N) CSCG(0,1) NLoS draws -> (B, N)."""
+    rel = q_jammer - sc.q_ris
+    d = np.linalg.norm(rel, axis=-1)
+    a_jr = ura_response(*spatial_frequencies(rel, sc.ris_geometry), sc.n_x, sc.n_y, sc.spacing_wavelengths)
+    los, nlos = np.sqrt(sc.beta_ris / (1 + sc.beta_ris)), np.sqrt(1 / (1 + sc.beta_ris))
+    return np.sqrt(sc.rho * d ** (-sc.kappa2))[:, None] * (los * a_jr + nlos * w_jr)
+
+
+def mean_link_power(q: np.ndarray, sc: Scenario, q_jammer: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """E|h|² of every link at UAV positions q (B, 3) (and jammers at q_jammer (B, 3), default the scenario's), over
+    the small-scale fading: the path loss (LoS |g| = 1 and the Rician mix have unit mean power).  Same keys and shapes
+    as :func:`channels_from_draws`; real float64."""
+    b = q.shape[0]
+    qj = np.broadcast_to(sc.q_jammer, (b, 3)) if q_jammer is None else q_jammer
+    out = {"h_bu": sc.rho * np.linalg.norm(q - sc.q_bs, axis=-1) ** (-sc.kappa1),
+           "h_ju": sc.rho * np.linalg.norm(q - qj, axis=-1) ** (-sc.kappa1)}
+    n = sc.n_elements if sc.ris else 0
+    ones = np.ones((b, n))
+    out["h_br"] = sc.rho * np.linalg.norm(sc.q_ris - sc.q_bs) ** (-sc.kappa2) * ones
+    out["h_jr"] = sc.rho * np.linalg.norm(qj - sc.q_ris, axis=-1)[:, None] ** (-sc.kappa2) * ones
+    out["h_ru"] = sc.rho * np.linalg.norm(q - sc.q_ris, axis=-1)[:, None] ** (-2.0) * ones
+    return out
+
+
+JAMMER_MOTIONS = ("static", "gauss_markov", "patrol")
+
+
+def jammer_track(sc: Scenario, gens: list[np.random.Generator], n_steps: int) -> np.ndarray:
+    """Ground positions of a moving jammer at slots 0..n_steps (slot 0 = reset) for one episode per generator:
+    (B, n_steps + 1, 3); z stays at the scenario's q_jammer z, slot length δ = ``sc.delta``.
+
+    * ``gauss_markov``: ground velocity v_t = a v_{t-1} + sqrt(1 - a²) σ w_t, a = α^δ (α = ``jammer_memory`` per
+      second), σ = ``jammer_speed_mps``/√2 per axis (RMS ground speed = jammer_speed_mps), v_0 ~ N(0, σ²I)
+      (stationary from the start, zero mean: no drift); p_0 = q_jammer, p_t = p_{t-1} + δ v_t.
+      Draws: w_0..w_{n_steps} as ``standard_normal((n_steps + 1, 2))`` of each generator.
+    * ``patrol``: the circle of radius R = ``jammer_patrol_radius_m`` around q_jammer at constant speed
+      ``jammer_speed_mps`` (arc length speed·δ per slot), p_t = q_J + R (cos φ_t, sin φ_t, 0), φ_t = φ_0 + s t δ v/R;
+      φ_0 ~ U[0, 2π) and the direction s = ±1 (equally likely) are drawn per episode (``uniform(0, 2π)``, then
+      ``uniform() < 0.5`` for s = -1).
+    * ``static``: q_jammer in every slot (no draws).
+    """
+    b, dt = len(gens), sc.delta
+    track = np.empty((b, n_steps + 1, 3))
+    track[...] = sc.q_jammer
+    if sc.jammer_motion == "gauss_markov":
+        a = sc.jammer_memory ** dt
+        sigma = sc.jammer_speed_mps / np.sqrt(2.0)
+        w = np.stack([g.standard_normal((n_steps + 1, 2)) for g in gens]) if b else np.zeros((0, n_steps + 1, 2))
+        v = np.empty_like(w)
+        v[:, 0] = sigma * w[:, 0]
+        innov = np.sqrt(max(1.0 - a * a, 0.0)) * sigma
+        for t in range(1, n_steps + 1):
+            v[:, t] = a * v[:, t - 1] + innov * w[:, t]
+        v[:, 0] = 0.0  # p_0 = q_jammer: the first move is δ v_1
+        track[:, :, :2] += dt * np.cumsum(v, axis=1)
+    elif sc.jammer_motion == "patrol":
+        phi0 = np.array([g.uniform(0.0, 2 * np.pi) for g in gens])
+        sign = np.array([-1.0 if g.uniform() < 0.5 else 1.0 for g in gens])
+        r = sc.jammer_patrol_radius_m
+        phi = phi0[:, None] + sign[:, None] * (sc.jammer_speed_mps * dt / r) * np.arange(n_steps + 1)[None, :]
+        track[:, :, 0] += r * np.cos(phi)
+        track[:, :, 1] += r * np.sin(phi)
+    return track
 
 
 def sinr(channels: dict[str, np.ndarray], theta: np.ndarray, p_bs_w: float, p_jam_w: float,
