@@ -133,8 +133,8 @@ BASELINES = {"no-ris": "baseline1", "dinkelbach": "baseline2"}
 @app.command("baseline")
 @user_errors
 def baseline_cmd(
-    kind: str = typer.Argument(..., help="no-ris (Baseline 1) | dinkelbach (Baseline 2)"),
-    n: int = typer.Option(20, "--N", help="RIS elements for Baseline 2 (ignored by no-ris)."),
+    kind: str = typer.Argument(..., help="no-ris (Baseline 1) | dinkelbach (Baseline 2) | planner (Baseline 3)"),
+    n: int = typer.Option(20, "--N", help="RIS elements for Baselines 2, 3 (ignored by no-ris)."),
     profile: str = typer.Option("quick", "--profile", help="smoke | quick | paper"),
     episodes: Optional[int] = typer.Option(None, "--episodes"),
     seeds: Optional[str] = typer.Option(None, "--seeds"),
@@ -143,10 +143,23 @@ def baseline_cmd(
     hp: Optional[List[str]] = typer.Option(None, "--hp", help=HP_HELP),
     resume: bool = typer.Option(False, "--resume"),
     scenario_file: Optional[Path] = typer.Option(None, "--scenario"),
+    durations: Optional[str] = typer.Option(None, "--durations",
+                                            help="planner: mission durations T, s (default: the profile's)."),
 ) -> None:
-    """Train a baseline: TD3 on accelerations only, without RIS (no-ris) or with per-slot Dinkelbach phases."""
+    """Train a baseline: TD3 on accelerations only, without RIS (no-ris) or with per-slot Dinkelbach phases; or plan
+    the flight with the model known (planner: --hp sets planner settings, then the test protocol runs)."""
+    if kind == "planner":
+        from risjam.baselines.planner import planner_config, run
+
+        prof, sc = _profile(profile, None, None), _scenario(set_, n, scenario_file)
+        cfg, durations_s = planner_config(_kv(hp, "--hp")), _floats(durations, "--durations") if durations else None
+        ensure_writable_dir(out)
+        run_dir = run(sc, out, durations_s or prof.durations_s, episodes or prof.test_episodes, cfg,
+                      prof.trajectory_episodes, log=typer.echo)
+        typer.echo(f"run complete: {run_dir}")
+        return
     if kind not in BASELINES:
-        raise RisjamError(f"unknown baseline {kind!r}: choose one of {', '.join(BASELINES)}")
+        raise RisjamError(f"unknown baseline {kind!r}: choose one of {', '.join(BASELINES)}, planner")
     _train(BASELINES[kind], n, profile, episodes, seeds, out, set_, hp, resume, scenario_file)
 
 
@@ -179,7 +192,7 @@ def test_cmd(
 @app.command("plot")
 @user_errors
 def plot_cmd(
-    fig: str = typer.Option("all", "--fig", help="Figure 4..11, comma-separated, or all; sensitivity for a sweep dir."),
+    fig: str = typer.Option("all", "--fig", help="Figure 4..15, comma-separated, or all; sensitivity for a sweep dir."),
     results: Path = typer.Option(Path("results"), "--results", help="Directory with the tidy CSVs."),
     out: Optional[Path] = typer.Option(None, "--out", help="Output directory (default RESULTS/figures)."),
 ) -> None:
@@ -263,6 +276,137 @@ def sweep_cmd(
     ensure_writable_dir(out)
     run_sweep_grid(chosen, axes_grid, axes_vary, prof, out, durations_s=durations_s, scenario_overrides=overrides,
                    hp_overrides=hps, executor=executor, address=address, max_workers=workers, echo=typer.echo)
+
+
+beyond_app = typer.Typer(no_args_is_help=True,
+                         help="Beyond the paper: test-time experiments on trained runs, one CSV each (Figs 12-15).")
+app.add_typer(beyond_app, name="beyond")
+RESULTS_HELP = "A results directory (its complete runs/*) or one run directory."
+RUN_HELP = "A run directory (repeatable); replaces the runs of --results."
+BEYOND_OUT_HELP = "Directory for the CSV (default: --results)."
+
+
+def _ints(text: str, what: str) -> list[int]:
+    try:
+        values = [float(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise RisjamError(f"{what} expects comma-separated integers, got {text!r}") from None
+    if not values or any(v != int(v) for v in values):
+        raise RisjamError(f"{what} expects comma-separated integers, got {text!r}")
+    return [int(v) for v in values]
+
+
+def _beyond(name: str, results: Path, runs: Optional[List[Path]], out: Optional[Path], episodes: int,
+            duration: float, **kw) -> None:
+    from risjam.experiments.beyond import EXPERIMENTS
+
+    if episodes <= 0:
+        raise RisjamError(f"--episodes must be positive, got {episodes}")
+    if not duration > 0:
+        raise RisjamError(f"--duration must be positive, got {duration}")
+    if not runs and not results.is_dir():
+        raise RisjamError(f"--results {results}: no such directory")
+    source = list(runs) if runs else results
+    target = out or results
+    ensure_writable_dir(target)
+    typer.echo(f"wrote {EXPERIMENTS[name](source, target, episodes=episodes, duration_s=duration, **kw)}")
+
+
+@beyond_app.command("csi")
+@user_errors
+def beyond_csi_cmd(
+    nmse_db: str = typer.Option("-30,-25,-20,-15,-10,-5,0", "--nmse-db", help="CSI NMSE values eps^2, dB."),
+    delays: str = typer.Option(",".join(map(str, range(21))), "--delays", help="CSI delays k, slots (>= 0)."),
+    results: Path = typer.Option(Path("results"), "--results", help=RESULTS_HELP),
+    run: Optional[List[Path]] = typer.Option(None, "--run", help=RUN_HELP),
+    out: Optional[Path] = typer.Option(None, "--out", help=BEYOND_OUT_HELP),
+    episodes: int = typer.Option(500, "--episodes", help="Test episodes per setting."),
+    duration: float = typer.Option(30.0, "--duration", help="Mission duration T, s."),
+) -> None:
+    """Fig 12: Baseline 2 with estimated (NMSE) or outdated (k slots) CSI; writes beyond_csi.csv."""
+    import math
+
+    levels = _floats(nmse_db, "--nmse-db") if nmse_db.strip() else []
+    if not all(math.isfinite(x) for x in levels):
+        raise RisjamError(f"--nmse-db: NMSE values must be finite numbers of dB, got {nmse_db!r}")
+    ks = _ints(delays, "--delays") if delays.strip() else []
+    if any(k < 0 for k in ks):
+        raise RisjamError(f"--delays must be >= 0 slots, got {delays!r}")
+    _beyond("csi", results, run, out, episodes, duration, nmse_db=levels, delays=ks)
+
+
+@beyond_app.command("phase-bits")
+@user_errors
+def beyond_phase_bits_cmd(
+    bits: str = typer.Option("0,1,2,3", "--bits", help="Phase resolutions b, bits (0 = continuous)."),
+    results: Path = typer.Option(Path("results"), "--results", help=RESULTS_HELP),
+    run: Optional[List[Path]] = typer.Option(None, "--run", help=RUN_HELP),
+    out: Optional[Path] = typer.Option(None, "--out", help=BEYOND_OUT_HELP),
+    episodes: int = typer.Option(500, "--episodes", help="Test episodes per setting."),
+    duration: float = typer.Option(30.0, "--duration", help="Mission duration T, s."),
+) -> None:
+    """Fig 13: every RIS system tested with b-bit phase shifters; writes beyond_phase_bits.csv."""
+    from risjam.scenario import load_scenario
+
+    values = _ints(bits, "--bits")
+    for b in values:
+        load_scenario(phase_bits=b)  # one-line error naming phase_bits before any rollout
+    _beyond("phase-bits", results, run, out, episodes, duration, bits=values)
+
+
+@beyond_app.command("jammer-motion")
+@user_errors
+def beyond_jammer_motion_cmd(
+    motions: str = typer.Option("static,gauss_markov,patrol", "--motions", help="Jammer motion models."),
+    speed: Optional[float] = typer.Option(None, "--speed", help="jammer_speed_mps (default: the run's scenario)."),
+    memory: Optional[float] = typer.Option(None, "--memory", help="jammer_memory alpha per second, [0, 1]."),
+    radius: Optional[float] = typer.Option(None, "--radius", help="jammer_patrol_radius_m."),
+    results: Path = typer.Option(Path("results"), "--results", help=RESULTS_HELP),
+    run: Optional[List[Path]] = typer.Option(None, "--run", help=RUN_HELP),
+    out: Optional[Path] = typer.Option(None, "--out", help=BEYOND_OUT_HELP),
+    episodes: int = typer.Option(500, "--episodes", help="Test episodes per setting."),
+    duration: float = typer.Option(30.0, "--duration", help="Mission duration T, s."),
+) -> None:
+    """Fig 14: every system against a moving jammer; writes beyond_jammer_motion.csv."""
+    from risjam.scenario import load_scenario
+
+    names = [m.strip() for m in motions.split(",") if m.strip()]
+    if not names:
+        raise RisjamError(f"--motions expects comma-separated motion models, got {motions!r}")
+    params = {k: v for k, v in (("jammer_speed_mps", speed), ("jammer_memory", memory),
+                                ("jammer_patrol_radius_m", radius)) if v is not None}
+    for m in names:
+        load_scenario(jammer_motion=m, **params)  # one-line error naming the key before any rollout
+    _beyond("jammer-motion", results, run, out, episodes, duration, motions=names, speed_mps=speed, memory=memory,
+            patrol_radius_m=radius)
+
+
+@beyond_app.command("ris-size")
+@user_errors
+def beyond_ris_size_cmd(
+    shapes: str = typer.Option("5x4,5x8,10x10,10x20", "--shapes", help="RIS shapes N_x x N_y, comma-separated."),
+    references: str = typer.Option("straight,straight-cophase,straight-dinkelbach", "--references",
+                                   help="Reference systems along the straight flight."),
+    results: Path = typer.Option(Path("results"), "--results", help=RESULTS_HELP),
+    run: Optional[List[Path]] = typer.Option(None, "--run", help=RUN_HELP),
+    out: Optional[Path] = typer.Option(None, "--out", help=BEYOND_OUT_HELP),
+    episodes: int = typer.Option(500, "--episodes", help="Test episodes per setting."),
+    duration: float = typer.Option(30.0, "--duration", help="Mission duration T, s."),
+) -> None:
+    """Fig 15: the RIS size N along fixed flights (references, Baseline 2 replayed); writes beyond_ris_size.csv."""
+    from risjam.scenario import load_scenario
+
+    parsed = []
+    for item in (s.strip() for s in shapes.split(",")):
+        parts = item.lower().split("x")
+        try:
+            nx, ny = (int(p) for p in parts)
+        except ValueError:
+            raise RisjamError(f"--shapes expects N_x x N_y pairs like 5x4,10x10, got {item!r}") from None
+        load_scenario(n_x=nx, n_y=ny)  # one-line error naming n_x / n_y
+        parsed.append((nx, ny))
+    refs = [r.strip() for r in references.split(",") if r.strip()]
+    _beyond("ris-size", results, run, out, episodes, duration, shapes=parsed, references=refs)
 
 
 def main() -> None:  # pragma: no cover

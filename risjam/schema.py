@@ -85,7 +85,7 @@ LANDMARKS = Table(
     "landmarks",
     {"name": "string", "x": "float64", "y": "float64", "z": "float64"},
     ("name",),
-    "Scenario points for the trajectory plots: start, goal, bs, jammer, ris.",
+    "Scenario points for the trajectory plots: start, goal, bs, jammer, ris; ground carries the floor z_min in z.",
 )
 
 SWEEP_METRICS: dict[str, str] = {
@@ -248,7 +248,7 @@ BEYOND_RIS_SIZE = Table(
         **_BEYOND_OUTCOME,
     },
     ("algo", "n_x", "n_y", "flight", "seed", "duration_s", "episode"),
-    "Fig 15: the phase settings along a fixed flight for RIS sizes N = n_x n_y; one row per (system, N, seed, episode).",
+    "Fig 15: phase settings along a fixed flight for RIS sizes N = n_x n_y; one row per (system, N, seed, episode).",
 )
 
 BEYOND_TABLES = {t.name: t for t in (BEYOND_CSI, BEYOND_PHASE_BITS, BEYOND_JAMMER_MOTION, BEYOND_RIS_SIZE)}

@@ -70,3 +70,195 @@ def test_seed_spread_is_mean_and_sd_over_per_seed_values(results):
     single = single[single.seed == 0]
     from risjam.experiments.claims import seed_spread
     assert seed_spread(single, nominal).empty  # one seed: no spread to report
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Statistics of the verdict tables, against brute force / closed forms
+# ---------------------------------------------------------------------------------------------------------------------
+from scipy import stats as sps  # noqa: E402
+
+from risjam.experiments import claims as cl  # noqa: E402
+from risjam.schema import CLAIMS, CONVERGENCE, GOAL_REACH, TEST_EPISODES, LANDMARKS, read_table, write_table  # noqa: E402
+
+
+def _term(name, values, learned=True, weight=1.0, n_boot=2000):
+    v = np.asarray(values, float)
+    return cl.Term(name, weight, v, np.broadcast_to(v, (n_boot, v.size)), learned)
+
+
+def test_probability_of_improvement_is_pair_counting():
+    a, b = [1.0, 2.0, 3.0, 3.0], [0.5, 3.0, 4.0]
+    count = 0.0
+    for x in a:
+        for y in b:
+            count += 1.0 if x > y else 0.5 if x == y else 0.0
+    assert cl.prob_improvement(a, b) == pytest.approx(count / (len(a) * len(b)))
+    # the contrast version with two terms and direction +-1
+    p = cl._p_contrast([_term("a", a), _term("b", b, weight=-1.0)], +1)
+    assert p == pytest.approx(count / 12)
+    assert cl._p_contrast([_term("a", a), _term("b", b, weight=-1.0)], -1) == pytest.approx(1 - count / 12)
+    # four-term contrast: explicit enumeration of one seed per system
+    w, x, y, z = [3.0, 1.0], [0.0, 2.0, 1.0], [1.0], [0.5, 0.0]
+    tot = 0.0
+    for i in w:
+        for j in x:
+            for k in y:
+                for m in z:
+                    d = (i - j) - (k - m)
+                    tot += 1.0 if d > 0 else 0.5 if d == 0 else 0.0
+    terms = [_term("w", w), _term("x", x, weight=-1.0), _term("y", y, weight=-1.0), _term("z", z)]
+    assert cl._p_contrast(terms, +1) == pytest.approx(tot / 12)
+
+
+def test_iqm_is_the_mean_of_the_middle_half():
+    x = np.array([10.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, -40.0])
+    assert cl.iqm(x) == pytest.approx(np.mean(np.sort(x)[2:6]))
+    assert cl.iqm([1.0, 2.0, 9.0]) == pytest.approx(4.0)  # three seeds: nothing trimmed, IQM = mean
+    for n in range(1, 12):
+        v = np.random.default_rng(n).normal(size=n)
+        assert cl.iqm(v) == pytest.approx(sps.trim_mean(v, 0.25))
+
+
+def test_bootstrap_matches_scipy_percentile_one_stage():
+    rng = np.random.default_rng(11)
+    a, b = rng.normal(1.0, 1.0, 12), rng.normal(0.0, 2.0, 9)
+    got = cl.contrast_stats([_term("a", a, n_boot=20000)], [_term("b", b, n_boot=20000)], +1, "scipy")
+    ref = sps.bootstrap((a, b), lambda x, y, axis=-1: x.mean(axis) - y.mean(axis), n_resamples=20000,
+                        method="percentile", random_state=np.random.default_rng(0)).confidence_interval
+    assert got["diff"] == pytest.approx(a.mean() - b.mean())
+    assert got["ci_lo"] == pytest.approx(ref.low, abs=0.06) and got["ci_hi"] == pytest.approx(ref.high, abs=0.06)
+
+
+def test_bootstrap_ci_coverage_on_a_known_difference():
+    """10 seeds per system, true difference 1: the nominal 95 % percentile CI covers it in >= 88 % of 200 trials
+    (with 3 seeds the percentile bootstrap covers only ~78 %, 5 seeds ~88 %: documented in the module)."""
+    rng = np.random.default_rng(5)
+    hits = 0
+    for r in range(200):
+        a, b = rng.normal(1.0, 1.0, 10), rng.normal(0.0, 1.0, 10)
+        st = cl.contrast_stats([_term("a", a, n_boot=500)], [_term("b", b, n_boot=500)], +1, f"cov{r}")
+        hits += st["ci_lo"] <= 1.0 <= st["ci_hi"]
+    assert 0.88 <= hits / 200 <= 0.99
+
+
+def test_single_learned_seed_is_unbounded_and_references_are_constants():
+    st = cl.contrast_stats([_term("a", [2.0])], [_term("b", [0.0, 0.1, 0.2])], +1, "one")
+    assert st["ci_lo"] == -np.inf and st["ci_hi"] == np.inf and st["p_improve"] == 1.0
+    assert cl.verdict(st["ci_lo"], st["ci_hi"], +1) == "Inconclusive"
+    ref = cl.contrast_stats([_term("a", [0.0, 0.1, 0.2])], [_term("ref", [0.5], learned=False)], +1, "ref")
+    assert ref["ci_hi"] < 0  # the non-learned system is a constant; only the learned seeds vary
+    assert cl.verdict(ref["ci_lo"], ref["ci_hi"], +1) == "Contradicted"
+
+
+@pytest.mark.parametrize("lo, hi, direction, want", [
+    (0.1, 0.5, +1, "Reproduced"), (-0.5, -0.1, +1, "Contradicted"), (-0.1, 0.5, +1, "Inconclusive"),
+    (-0.5, -0.1, -1, "Reproduced"), (0.1, 0.5, -1, "Contradicted"), (0.0, 0.5, +1, "Inconclusive"),
+    (-np.inf, np.inf, +1, "Inconclusive"), (-np.inf, -1.0, -1, "Inconclusive"),
+])
+def test_verdict_rule(lo, hi, direction, want):
+    assert cl.verdict(lo, hi, direction) == want
+    assert "excludes 0 in the paper's direction" in cl.VERDICT_RULE
+
+
+def _synthetic(tmp_path, seed_means: dict[tuple[str, int], list[float]], episodes=20, noise=0.05,
+               durations=(5.0, 30.0, 40.0)):
+    """A results directory whose per-seed test means are ``seed_means`` (rate, T-independent) + episode noise."""
+    rng = np.random.default_rng(0)
+    common = np.tile(rng.normal(0, noise, episodes), (len(durations), 1))  # the same fading per episode and T
+    rows = []
+    for (algo, n), means in seed_means.items():
+        for seed, m in enumerate(means):
+            for j, T in enumerate(durations):
+                for e in range(episodes):
+                    rate = m + 0.01 * T + common[j, e]
+                    dist = max(0.0, 100 - m * 10 + common[j, e])
+                    rows.append((algo, n, seed, T, -25.0, -25.0, e, rate, rate * 300, dist, int(dist <= 10)))
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    write_table(pd.DataFrame(rows, columns=list(TEST_EPISODES.columns)), tmp_path / "test_episodes.csv",
+                TEST_EPISODES)
+    lm = pd.DataFrame([("start", -200, -100, 5), ("goal", 100, 60, 50), ("bs", 0, 0, 0), ("jammer", -25, -25, 0),
+                       ("ris", 50, 50, 30)], columns=list(LANDMARKS.columns))
+    write_table(lm, tmp_path / "landmarks.csv", LANDMARKS)
+    return tmp_path
+
+
+def test_verdicts_on_constructed_results(tmp_path):
+    means = {("td3", 20): [3.0, 3.2, 3.1, 2.9, 3.3], ("baseline1", 0): [2.0, 2.1, 1.9, 2.2, 2.0],
+             ("ddpg", 20): [3.5, 3.6, 3.4, 3.7, 3.5], ("baseline2", 20): [3.0, 2.0, 4.0, 2.5, 3.5],
+             ("td3", 40): [5.0], ("straight-cophase", 20): [2.5]}
+    out = cl.compute(_synthetic(tmp_path / "r", means), n_boot=1000)
+    table = out["claims"].set_index("claim_id")
+    write_table(out["claims"], tmp_path / "claims.csv", CLAIMS)  # the schema accepts it (inf CIs included)
+    assert table.loc["ris-rate-td3-20-30", "verdict"] == "Reproduced"  # 3.1 vs 2.04, seeds well apart
+    assert table.loc["ris-rate-td3-20-30", "p_improve"] == 1.0
+    assert table.loc["ris-rate-td3-20-30", "diff"] == pytest.approx(np.mean(means["td3", 20]) -
+                                                                    np.mean(means["baseline1", 0]), abs=1e-9)
+    assert table.loc["td3-ddpg-rate-N20-30", "verdict"] == "Contradicted"  # DDPG is ahead here
+    assert table.loc["b2-rate-td3-20-30", "verdict"] == "Inconclusive"  # Baseline 2's seeds straddle TD3's
+    assert table.loc["ris-rate-td3-40-30", "verdict"] == "Inconclusive"  # one seed
+    assert np.isinf(table.loc["ris-rate-td3-40-30", "ci_hi"])
+    assert table.loc["ris-distance-td3-20-30", "verdict"] == "Reproduced"  # closer than Baseline 1
+    assert table.loc["ris-distance-td3-20-30", "paper_direction"] == "<"
+    # the slope of a T-independent mean + 0.01 T is 0.01 for every seed: the rate "increases with T"
+    assert table.loc["trend-rate-td3-20", "diff"] == pytest.approx(0.01, abs=1e-9)
+    assert table.loc["trend-rate-td3-20", "verdict"] == "Reproduced"
+    # claims without data are listed, not silently dropped
+    skipped = {c.claim_id for c, _ in out["skipped"]}
+    assert "td3-ddpg-rate-N40-30" in skipped and "training-td3-b1" in skipped
+    # reference comparisons: every learned system against the co-phased straight flight
+    ref = out["claims"][out["claims"].group == "reference"]
+    assert set(ref.system_b) == {"straight-cophase N=20"}
+    assert set(ref.verdict) <= {"Better", "Worse", "Inconclusive"}
+    assert ref.set_index("claim_id").loc["vs-cophase-td3N20-mean_rate-30", "verdict"] == "Better"
+    md = cl.claims_markdown(out)
+    assert cl.VERDICT_RULE in md and "unbounded (1 seed)" in md and "Not evaluated" in md
+
+
+def test_episode_stage_is_paired_across_systems(tmp_path):
+    """Two non-learned systems flying the same episodes with a constant offset: paired resampling gives a zero-width
+    CI of the difference (independent resampling would not)."""
+    scores = cl.system_scores(pd.concat([
+        pd.DataFrame({"algo": algo, "n_elements": 20, "seed": 0, "duration_s": 30.0, "jammer_x": -25.0,
+                      "jammer_y": -25.0, "episode": np.arange(50),
+                      "mean_rate": np.random.default_rng(1).normal(0, 1, 50) + off, "sum_rate": 0.0,
+                      "final_distance": 1.0, "reached": 1})
+        for algo, off in (("straight", 0.0), ("straight-cophase", 0.3))]), n_boot=500)
+    a = cl.test_term(scores["straight-cophase N=20"], "mean_rate", 30.0, [30.0])
+    b = cl.test_term(scores["straight N=20"], "mean_rate", 30.0, [30.0])
+    st = cl.contrast_stats([a], [b], +1, "paired")
+    assert st["ci_lo"] == pytest.approx(0.3) and st["ci_hi"] == pytest.approx(0.3)
+    assert np.std(a.replicates) > 0.05  # each system alone does vary over the resampled episodes
+
+
+def test_goal_reach_and_convergence_tables(results, tmp_path):
+    out = cl.compute(results, n_boot=500)
+    reach = out["goal_reach"].set_index("system")
+    test = pd.read_csv(results / "test_episodes.csv")
+    t30 = test[(test.duration_s == 30.0) & (test.jammer_x == -25.0)]
+    for (algo, n), g in t30.groupby(["algo", "n_elements"]):
+        per_seed = g.groupby("seed").reached.mean()
+        row = reach.loc[f"{algo} N={n}"]
+        assert row.reached == pytest.approx(per_seed.mean()) and row.seeds == 2
+        assert row.seed_min == pytest.approx(per_seed.min()) and 0 <= row.ci_lo <= row.reached <= row.ci_hi <= 1
+    from risjam.figures.data import convergence_stats
+
+    conv = out["convergence"]
+    train = pd.read_csv(results / "train.csv")
+    g = train[(train.algo == "td3") & (train.n_elements == 20) & (train.seed == 1)].sort_values("episode")
+    row = conv[(conv.algo == "td3") & (conv.n_elements == 20) & (conv.seed == 1)].iloc[0]
+    want = convergence_stats(g.episode.to_numpy(), g.episode_reward.to_numpy())
+    assert {k: row[k] for k in want} == pytest.approx(want)
+
+
+def test_write_and_command_line(results, tmp_path, capsys):
+    paths = cl.write(results, tmp_path / "a", n_boot=300)
+    read_table(paths["claims"], CLAIMS)
+    read_table(paths["goal_reach"], GOAL_REACH)
+    read_table(paths["convergence"], CONVERGENCE)
+    cl.main(["--results", str(results), "--out", str(tmp_path / "b")])
+    printed = capsys.readouterr().out
+    assert "Verdict rule" in printed and (tmp_path / "b" / "claims.md").read_text() in printed
+    a = pd.read_csv(tmp_path / "b" / "claims.csv")
+    assert len(a) == len(pd.read_csv(paths["claims"]))
+    with pytest.raises(SystemExit):
+        cl.main(["--results", str(tmp_path / "nowhere")])

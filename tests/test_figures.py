@@ -13,7 +13,15 @@ from matplotlib.container import ErrorbarContainer
 
 from risjam import figures
 from risjam.errors import RisjamError
-from risjam.figures.data import bootstrap_curve_ci, bootstrap_mean_ci, most_frequent_jammer
+from risjam.figures.data import (
+    bootstrap_curve_ci,
+    bootstrap_mean_ci,
+    convergence_stats,
+    most_frequent_jammer,
+    smoothing_window,
+    trailing_mean,
+)
+from risjam.figures.style import system_style
 from risjam.figures.training import running_average
 from risjam.schema import LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN, write_table
 
@@ -108,22 +116,96 @@ def test_fig4_panels_and_curves(tables):
     fig = figures.fig4(tables["train"])
     assert len(fig.axes) == 6
     for ax in fig.axes:
-        assert len(ax.lines) == 3  # per-episode, running average, max marker
+        # per-episode mean, 2 per-seed running averages, their mean, max marker, per-seed 95 %-rise ticks
+        assert len(ax.lines) == 6
         assert len(ax.collections) == 2  # two CI bands (2 seeds)
-        assert any(t.get_text().startswith("max @ ep") for t in ax.texts)
+        assert any(t.get_text().startswith("max-reward ep") for t in ax.texts)
     assert [ax.get_title()[:3] for ax in fig.axes] == ["(a)", "(b)", "(c)", "(d)", "(e)", "(f)"]
+
+
+def test_fig4_per_seed_curves_and_convergence_ticks(tables):
+    train = tables["train"]
+    fig = figures.fig4(train)
+    ax = fig.axes[0]  # TD3 N=20
+    sub = train[(train.algo == "td3") & (train.n_elements == 20)]
+    per_seed = [running_average(g.sort_values("episode").episode_reward.to_numpy()) for _, g in sub.groupby("seed")]
+    drawn = [np.asarray(line.get_ydata()) for line in ax.lines[1:3]]
+    for want, got in zip(per_seed, drawn, strict=True):
+        assert np.allclose(want, got)
+    conv = [convergence_stats(g.episode.to_numpy(), g.episode_reward.to_numpy())["conv95_episode"]
+            for _, g in sub.sort_values("episode").groupby("seed")]
+    ticks = next(line for line in ax.lines if line.get_marker() == "|")
+    assert sorted(np.asarray(ticks.get_xdata()).tolist()) == sorted(conv)
+    note = next(t.get_text() for t in ax.texts if t.get_text().startswith("max-reward ep"))
+    assert f"[{min(conv)}–{max(conv)}]" in note
 
 
 def test_fig4_missing_system_keeps_empty_panel(tables):
     fig = figures.fig4(_drop(tables["train"], ("ddpg", 40)))
     assert len(fig.axes) == 6
-    assert [len(ax.lines) for ax in fig.axes] == [3, 3, 3, 3, 0, 3]
+    assert [len(ax.lines) for ax in fig.axes] == [6, 6, 6, 6, 0, 6]
 
 
 def test_fig4_single_seed_has_no_band(tables):
     one = tables["train"][tables["train"]["seed"] == 0]
     fig = figures.fig4(one)
     assert all(len(ax.collections) == 0 for ax in fig.axes)
+    assert all(len(ax.lines) == 4 for ax in fig.axes)  # no per-seed lines: the seed is the mean
+
+
+def test_convergence_stats_on_constructed_curves():
+    ep = np.arange(1, 1001)
+    step = np.where(ep <= 500, 0.0, 100.0)
+    st = convergence_stats(ep, step)
+    assert st["window"] == 100 and st["initial_level"] == 0.0 and st["final_level"] == 100.0
+    assert st["conv95_episode"] == 595  # trailing mean of 100 episodes reaches 95 after 95 episodes at 100
+    assert st["max_reward_episode"] == 501  # first episode of the maximum
+    assert convergence_stats(ep, step - 1000.0)["conv95_episode"] == 595  # offset-free (negative rewards)
+    assert convergence_stats(ep, 3.0 * step)["conv95_episode"] == 595  # scale-free
+    falling = convergence_stats(ep, -step)  # never rises above its start: converged at w
+    assert falling["conv95_episode"] == 100 and falling["max_reward_episode"] == 1
+    assert smoothing_window(3000) == 100 and smoothing_window(50) == 5 and smoothing_window(3) == 1
+    assert np.allclose(trailing_mean(np.arange(1.0, 6.0), 2), [1.0, 1.5, 2.5, 3.5, 4.5])
+
+
+REFERENCE_LABELS = {"straight": "Straight, θ=0", "straight-cophase": "Straight + co-phased RIS",
+                    "straight-dinkelbach": "Straight + Dinkelbach RIS", "baseline3": "Baseline 3 (planned, full CSI)"}
+
+
+def _with_references(df: pd.DataFrame) -> pd.DataFrame:
+    base = df[(df["algo"] == "td3") & (df["n_elements"] == 20) & (df["seed"] == 0)]
+    extra = []
+    for i, algo in enumerate(REFERENCE_LABELS):
+        ref = base.copy()
+        ref["algo"] = algo
+        if "mean_rate" in ref:
+            ref["mean_rate"] = ref["mean_rate"] - 0.2 * (i + 1)
+        if "y" in ref:
+            ref["y"] = ref["y"] + 5.0 * (i + 1)
+        extra.append(ref)
+    return pd.concat([df, *extra], ignore_index=True)
+
+
+def test_references_are_their_own_labelled_systems(tables):
+    ep = _with_references(tables["test_episodes"])
+    for fn in (figures.fig7, figures.fig8, figures.fig10):
+        fig = fn(ep)
+        labels = [t.get_text() for t in fig.legends[0].get_texts()]
+        assert labels[-4:] == list(REFERENCE_LABELS.values()), fn.__name__
+    assert _errorbars(figures.fig7(ep)) == 10
+    f9 = figures.fig9(ep)
+    assert all(len(ax.lines) == 10 for ax in f9.axes)
+    steps = _with_references(tables["test_steps"])
+    f6 = figures.fig6(steps, tables["landmarks"])
+    labels = [t.get_text() for t in f6.legends[0].get_texts()]
+    assert set(REFERENCE_LABELS.values()) <= set(labels)
+    assert len(f6.axes[1].lines) == 10
+    assert len(figures.fig5(steps, tables["landmarks"]).axes[0].lines) == 10 + 5
+    # a reference on another RIS size keeps its look and says its N
+    s40, s20 = system_style("straight-cophase", 40), system_style("straight-cophase", 20)
+    assert s40.label == "Straight + co-phased RIS, N=40" and s40.color == s20.color
+    styles = {system_style(*k).color for k in [*SYSTEMS, *[(a, 20) for a in REFERENCE_LABELS]]}
+    assert len(styles) == len(SYSTEMS) + len(REFERENCE_LABELS)  # every system its own colour
 
 
 def test_trajectory_figures(tables):
@@ -201,8 +283,8 @@ def test_render_subset_and_missing_table(results, tmp_path):
 
 
 def test_unknown_figure_id(results, tmp_path):
-    with pytest.raises(RisjamError, match="'12'"):
-        figures.render(results, tmp_path, ("7", "12"))
+    with pytest.raises(RisjamError, match="'99'"):
+        figures.render(results, tmp_path, ("7", "99"))
     assert os.listdir(tmp_path) == []
 
 
@@ -297,3 +379,31 @@ def test_test_metric_ci_is_two_stage_over_seeds():
     blo, bhi = np.quantile(reps, [0.025, 0.975])
     assert lo == pytest.approx(blo, abs=0.15) and hi == pytest.approx(bhi, abs=0.15)
     assert bootstrap_mean_ci(values[seeds == 0], groups=seeds[seeds == 0]) == bootstrap_mean_ci(values[seeds == 0])
+
+
+def test_identical_paths_are_labelled(tables):
+    steps = tables["test_steps"]
+    base = steps[(steps["algo"] == "td3") & (steps["n_elements"] == 20)]
+    same = [base.assign(algo=a) for a in ("straight", "straight-cophase")]
+    f6 = figures.fig6(pd.concat([steps, *same], ignore_index=True), tables["landmarks"])
+    labels = [t.get_text() for t in f6.legends[0].get_texts()]
+    assert "Straight, θ=0 (same path)" in labels and "Straight + co-phased RIS (same path)" in labels
+    assert "TD3, N=20" in labels  # the first of the identical paths keeps its plain label
+
+
+def test_trajectory_figures_draw_the_ground(tables):
+    """With a ``ground`` landmark (z_min), Fig 5 draws a plane at z_min and Fig 6(b) a line at z_min; without it
+    (results made before the floor existed) neither is drawn."""
+    lm = pd.concat([tables["landmarks"], pd.DataFrame([{"name": "ground", "x": 0.0, "y": 0.0, "z": -3.0}])],
+                   ignore_index=True)
+    f5 = figures.fig5(tables["test_steps"], lm)
+    assert len(f5.axes[0].collections) >= 1
+    planes = [c for c in f5.axes[0].collections if c.__class__.__name__ == "Poly3DCollection"]
+    assert len(planes) == 1
+    f6 = figures.fig6(tables["test_steps"], lm)
+    ax_z = f6.axes[1]
+    assert any(np.allclose(line.get_ydata(), -3.0) for line in ax_z.lines)
+    f6_old = figures.fig6(tables["test_steps"], tables["landmarks"])
+    assert not any(np.allclose(line.get_ydata(), -3.0) for line in f6_old.axes[1].lines)
+    assert not [c for c in figures.fig5(tables["test_steps"], tables["landmarks"]).axes[0].collections
+                if c.__class__.__name__ == "Poly3DCollection"]

@@ -19,7 +19,11 @@ curve), and every comparison is between systems' per-seed scores:
 * **probability of improvement** P(A better than B): the chance that a seed of A beats a seed of B in the paper's
   direction, counted over all pairs of seeds (ties count 1/2; for contrasts, over all combinations of one seed per
   system) -- the Mann-Whitney statistic of rliable's ``probability_of_improvement``, on point scores.
-* **interquartile mean** (``scipy.stats.trim_mean(x, 0.25)`` over a system's seed scores, as rliable's IQM): the same
+* **coverage with few seeds**: the percentile bootstrap over seeds is anti-conservative when there are few of them;
+  on normal data with a true difference its nominal 95 % CI covered the truth in 78 % of trials with 3 seeds per
+  system, 88 % with 5 and 93 % with 10 (400 trials each).  Verdicts from 3 seeds are therefore provisional; the
+  P(A better) column and the per-seed values show how clear-cut they are.
+* **interquartile mean** (:func:`iqm`, = ``scipy.stats.trim_mean(x, 0.25)`` over a system's seed scores, as rliable): the same
   contrast with IQMs instead of means; it differs from the mean only with four or more seeds.
 
 **Verdict rule** (:data:`VERDICT_RULE`, written into ``claims.md``): **Reproduced** only when the CI of the
@@ -48,7 +52,6 @@ from typing import Sequence
 
 import numpy as np
 import pandas as pd
-from scipy.stats import trim_mean
 
 from risjam.schema import LANDMARKS, TEST_EPISODES, TRAIN, read_table
 
@@ -91,8 +94,11 @@ def prob_improvement(a: Sequence[float], b: Sequence[float]) -> float:
 
 
 def iqm(x: Sequence[float]) -> float:
-    """Interquartile mean: the mean of the middle 50 % (``scipy.stats.trim_mean(x, 0.25)``, as rliable)."""
-    return float(trim_mean(np.asarray(x, float), 0.25))
+    """Interquartile mean: drop int(n/4) values at each end of the sorted sample and average the rest (the same as
+    ``scipy.stats.trim_mean(x, 0.25)``, rliable's IQM)."""
+    v = np.sort(np.asarray(x, float))
+    k = int(0.25 * v.size)
+    return float(v[k:v.size - k].mean())
 
 
 def percentile_ci(replicates: np.ndarray, level: float = CI_LEVEL) -> tuple[float, float]:
@@ -304,7 +310,7 @@ class Claim:
     group: str = "paper"
 
 
-S = {"td3-20": "td3 N=20", "td3-40": "td3 N=40", "ddpg-20": "ddpg N=20", "ddpg-40": "ddpg N=40",
+SYSTEM_NAMES = {"td3-20": "td3 N=20", "td3-40": "td3 N=40", "ddpg-20": "ddpg N=20", "ddpg-40": "ddpg N=40",
      "b1": "baseline1 N=0", "b2": "baseline2 N=20", "cophase": "straight-cophase N=20"}
 _RIS = ("td3-20", "td3-40", "ddpg-20", "ddpg-40", "b2")
 _TRAINED = ("td3-20", "td3-40", "b2", "ddpg-20", "ddpg-40", "b1")
@@ -313,7 +319,7 @@ _TRAINED = ("td3-20", "td3-40", "b2", "ddpg-20", "ddpg-40", "b1")
 def paper_claims() -> list[Claim]:
     """Every pairwise claim of Sec. V (and the abstract's "suits better for larger RISs"), as contrasts."""
     out: list[Claim] = []
-    one = lambda k: ((S[k], 1.0),)  # noqa: E731
+    one = lambda k: ((SYSTEM_NAMES[k], 1.0),)  # noqa: E731
     for how in ("30", "mean"):
         for k in _RIS:
             out.append(Claim(f"ris-rate-{k}-{how}", "Fig 7", "the use of an RIS improves the received data rate",
@@ -324,8 +330,8 @@ def paper_claims() -> list[Claim]:
                              one(f"td3-{n}"), one(f"ddpg-{n}"), +1))
         out.append(Claim(f"td3-ddpg-gap-N40-N20-{how}", "Fig 7 / abstract",
                          "TD3 beats DDPG particularly for larger numbers of RIS elements (suits larger RISs)",
-                         "mean_rate", how, ((S["td3-40"], 1.0), (S["ddpg-40"], -1.0)),
-                         ((S["td3-20"], 1.0), (S["ddpg-20"], -1.0)), +1))
+                         "mean_rate", how, ((SYSTEM_NAMES["td3-40"], 1.0), (SYSTEM_NAMES["ddpg-40"], -1.0)),
+                         ((SYSTEM_NAMES["td3-20"], 1.0), (SYSTEM_NAMES["ddpg-20"], -1.0)), +1))
         for k in ("td3-20", "ddpg-20"):
             out.append(Claim(f"b2-rate-{k}-{how}", "Fig 7", "TD3 and DDPG give (slightly) lower data rates than "
                              "Baseline 2", "mean_rate", how, one("b2"), one(k), +1))
@@ -362,7 +368,7 @@ def reference_claims(systems: Sequence[str], duration: float = T_NOMINAL) -> lis
         for metric, direction in (("mean_rate", +1), ("final_distance", -1), ("reached", +1)):
             out.append(Claim(f"vs-cophase-{system.replace(' ', '').replace('=', '')}-{metric}-{how}", "reference",
                              "a learned system beats flying straight with a co-phased RIS", metric, how,
-                             ((system, 1.0),), ((S["cophase"], 1.0),), direction, group="reference"))
+                             ((system, 1.0),), ((SYSTEM_NAMES["cophase"], 1.0),), direction, group="reference"))
     return out
 
 
@@ -415,8 +421,6 @@ def evaluate_claims(claims: Sequence[Claim], scores: dict[str, SystemScores], co
             make = lambda s, w: test_term(scores[s], c.metric, how, common, w)  # noqa: E731
         side_a = [make(s, w) for s, w in c.side_a]
         side_b = [make(s, w) for s, w in c.side_b]
-        if not side_b:  # a slope against 0
-            side_b = []
         stats = contrast_stats(side_a, side_b, c.direction, c.claim_id)
         words = ("Reproduced", "Contradicted", "Inconclusive") if c.group == "paper" else (
             "Better", "Worse", "Inconclusive")
@@ -469,7 +473,7 @@ def compute(results: str | Path, n_boot: int = N_BOOT) -> dict[str, object]:
     conv = convergence_table(train if train is not None else empty_train)
     scores = system_scores(nominal, n_boot)
     learned = [name for name, s in scores.items() if s.learned]
-    claims = paper_claims() + (reference_claims(learned) if S["cophase"] in scores else [])
+    claims = paper_claims() + (reference_claims(learned) if SYSTEM_NAMES["cophase"] in scores else [])
     table, skipped = evaluate_claims(claims, scores, conv)
     return {"claims": table, "goal_reach": goal_reach(scores), "convergence": conv, "skipped": skipped}
 
@@ -606,16 +610,24 @@ def claims_markdown(out: dict[str, object]) -> str:
         sub = claims[claims.group == group]
         if sub.empty:
             continue
-        rows = [[r.claim_id, f"{r.statement} ({r.figure})" if group == "paper" else "", r.system_a, r.system_b,
+        rows = [[r.claim_id, f"{r.statement} ({r.figure})", r.system_a, r.system_b,
                  f"{r.metric}, {r.duration} (A {r.paper_direction} B)", f"{r.seeds_a}/{r.seeds_b}", _num(r["diff"]),
                  _ci(r.ci_lo, r.ci_hi), f"{r.p_improve:.2f}", _iqm_note(r), f"**{r.verdict}**"]
                 for _, r in sub.iterrows()]
+        if group == "reference":  # one statement for all: drop the column
+            rows = [r[:1] + r[2:] for r in rows]
         counts = sub.verdict.value_counts().to_dict()
-        parts.append(f"{title}\n\n" + _table(head, rows) + "\n\nCounts: " +
+        cols = head if group == "paper" else head[:1] + head[2:]
+        parts.append(f"{title}\n\n" + _table(cols, rows) + "\n\nCounts: " +
                      ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
     skipped = out.get("skipped") or []
     if skipped:
-        parts.append("Not evaluated (no data): " + "; ".join(f"`{c.claim_id}` ({why})" for c, why in skipped))
+        missing = sorted({s for _, why in skipped if why.startswith("no data for ")
+                          for s in why.removeprefix("no data for ").split(", ")})
+        other = [f"`{c.claim_id}` ({why})" for c, why in skipped if not why.startswith("no data for ")]
+        parts.append(f"Not evaluated: {len(skipped)} claims"
+                     + (f"; systems without data: {', '.join(missing)}" if missing else "")
+                     + (f"; {'; '.join(other)}" if other else "") + ".")
     reach: pd.DataFrame = out["goal_reach"]  # type: ignore[assignment]
     if not reach.empty:
         rows = [[r.system, r.seeds, r.episodes, f"{r.reached:.3f}", _ci(r.ci_lo, r.ci_hi) if r.seeds > 1 or
@@ -635,13 +647,17 @@ def claims_markdown(out: dict[str, object]) -> str:
             rows.append([label, len(g), int(g.episodes.iloc[0]), int(g.window.iloc[0]),
                          f"{mx.median():.0f} [{mx.min()}–{mx.max()}]", PAPER_MAX_EPISODE.get(label, "–"),
                          f"{c95.mean():.0f}{sd(c95)} [{c95.min()}–{c95.max()}]",
-                         f"{g.final_level.mean():.1f}{sd(g.final_level)}"])
+                         f"{g.final_level.mean():.1f}{sd(g.final_level)}",
+                         int((g.final_level <= g.initial_level).sum())])
         parts.append("### Convergence per seed (Fig 4)\n\nmax-reward episode: the paper's statistic (episode of the "
                      "largest per-episode reward), median [range] over seeds; 95 %-rise episode: first episode at which "
                      "the trailing mean over w episodes has covered 95 % of the rise from its first-w to its last-w "
-                     "level, mean ± sd [range] over seeds; final level: mean reward of the last w episodes.\n\n" +
+                     "level, mean ± sd [range] over seeds; final level: mean reward of the last w episodes; "
+                     "no rise: seeds whose last-w level is not above their first-w level (their 95 %-rise episode "
+                     "is w by definition). A curve that peaks and collapses reaches 95 % of its (low) final level "
+                     "early: read the 95 %-rise episode together with the final level.\n\n" +
                      _table(["system", "seeds", "episodes", "w", "max-reward episode", "paper", "95 %-rise episode",
-                             "final level"], rows))
+                             "final level", "no rise"], rows))
     return "\n\n".join(parts) + "\n"
 
 

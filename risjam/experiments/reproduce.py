@@ -67,7 +67,8 @@ def landmarks(scenario_overrides: dict) -> pd.DataFrame:
     from risjam.scenario import load_scenario
 
     sc = load_scenario(scenario_overrides)
-    pts = {"start": sc.q_start, "goal": sc.q_goal, "bs": sc.q_bs, "jammer": sc.q_jammer, "ris": sc.q_ris}
+    pts = {"start": sc.q_start, "goal": sc.q_goal, "bs": sc.q_bs, "jammer": sc.q_jammer, "ris": sc.q_ris,
+           "ground": [0.0, 0.0, sc.z_min_m]}  # the altitude floor: only its z is meaningful
     return pd.DataFrame([{"name": k, "x": v[0], "y": v[1], "z": v[2]} for k, v in pts.items()])
 
 
@@ -82,35 +83,62 @@ def gather(runs: list[Path], out: Path, scenario_overrides: dict) -> None:
 
 
 def summary(out: Path) -> pd.DataFrame:
-    """Per system: episode of maximum (seed-mean) training reward, and test rate/distance at the nominal jammer."""
+    """Per system: episode of maximum (seed-mean) training reward (systems without training: empty), and test
+    rate / distance / goal reached at the nominal jammer and T = 30 s (or the largest T tested)."""
     from risjam.experiments.claims import measure
 
     tables = measure(out)
     per_t = tables["per_duration"]
     t_ref = 30.0 if (per_t.duration_s == 30.0).any() else per_t.duration_s.max()
     at_t = per_t[per_t.duration_s == t_ref].set_index("system")
+    training = tables["training"].set_index("system")
+    nan = float("nan")
     rows = []
-    for r in tables["training"].itertuples(index=False):
-        t = at_t.loc[r.system] if r.system in at_t.index else None
-        rows.append({"system": r.system, "episodes": r.episodes, "max_reward_episode": r.max_reward_episode,
-                     "max_reward": r.max_reward,
-                     f"rate_T{t_ref:g}": float(t.mean_rate) if t is not None else float("nan"),
-                     f"distance_T{t_ref:g}": float(t.final_distance) if t is not None else float("nan"),
-                     f"reached_T{t_ref:g}": float(t.reached) if t is not None else float("nan")})
+    for system in [*training.index, *[s for s in at_t.index if s not in training.index]]:
+        r = training.loc[system] if system in training.index else None
+        t = at_t.loc[system] if system in at_t.index else None
+        rows.append({"system": system, "episodes": int(r.episodes) if r is not None else 0,
+                     "max_reward_episode": int(r.max_reward_episode) if r is not None else 0,
+                     "max_reward": float(r.max_reward) if r is not None else nan,
+                     f"rate_T{t_ref:g}": float(t.mean_rate) if t is not None else nan,
+                     f"distance_T{t_ref:g}": float(t.final_distance) if t is not None else nan,
+                     f"reached_T{t_ref:g}": float(t.reached) if t is not None else nan})
     return pd.DataFrame(rows)
+
+
+def render_available(out: Path, echo: Callable[[str], None] = print) -> list[Path]:
+    """All figures into ``out/figures``; when some cannot be drawn (e.g. only the references ran, so there is no
+    train.csv for Fig 4 and no TD3/DDPG for Fig 11), every figure that can be drawn, naming the others."""
+    from risjam.errors import RisjamError
+    from risjam.figures import render
+    from risjam.figures.render import FIGURES, OPTIONAL_FIGS
+
+    try:
+        return render(out, out / "figures", "all")
+    except RisjamError:
+        pass
+    paths: list[Path] = []
+    for fid, (_, tables) in FIGURES.items():
+        if fid in OPTIONAL_FIGS and not (out / f"{tables[0].name}.csv").is_file():
+            continue
+        try:
+            paths += render(out, out / "figures", fid)
+        except RisjamError as exc:
+            echo(f"fig{fid} not drawn: {exc}")
+    return paths
 
 
 def reproduce_all(profile: Profile, out: str | Path, executor: str = "local", address: str | None = None,
                   max_workers: int | None = None, scenario_overrides: dict[str, Any] | None = None,
                   echo: Callable[[str], None] = print,
                   systems: tuple[tuple[str, int], ...] = SYSTEMS) -> pd.DataFrame:
-    """Run the reproduction of ``systems`` (default: all six) into ``out``; returns the summary table (also printed).
+    """Run the reproduction of ``systems`` (default: the six trained systems and the three references) into ``out``;
+    returns the summary table (also printed).
 
     Figures and the summary cover every system whose run is complete in ``out``, not only those run now.
     """
     from risjam.errors import RisjamError
     from risjam.experiments.executors import Job, run_sweep
-    from risjam.figures import render
 
     out = Path(out)
     overrides = dict(scenario_overrides or {})
@@ -132,7 +160,10 @@ def reproduce_all(profile: Profile, out: str | Path, executor: str = "local", ad
     report = run_sweep(jobs, executor=executor, max_workers=max_workers, address=address, on_event=on_event)
     finished = [runs_dir / run_name(a, n) for a, n in SYSTEMS if (runs_dir / run_name(a, n) / "test" / "DONE").is_file()]
     gather(finished, out, overrides)
-    render(out, out / "figures", "all")
+    render_available(out, echo)
+    from risjam.experiments.claims import write as write_claims
+
+    write_claims(out)  # claims.csv, goal_reach.csv, convergence.csv, claims.md: every verdict from the CSVs
     table = summary(out)
     echo(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     echo(f"reproduce-all finished in {time.monotonic() - start:.1f} s")

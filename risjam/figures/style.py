@@ -1,8 +1,11 @@
 """Shared look of every figure: IEEE column sizes, ~8 pt fonts, one colour/marker/label per system.
 
 A *system* is the pair ``(algo, n_elements)`` of the tidy tables (risjam.schema).  The six systems of the paper's
-Section V are listed in :data:`SYSTEMS` in the order of the panels of Fig. 4; any other system found in the data gets
-a generated label and a spare colour, so nothing present is silently dropped (except in the fixed 2x3 grid of Fig. 4).
+Section V are listed in :data:`SYSTEMS` in the order of the panels of Fig. 4; the non-learning references and the
+model-based planner in :data:`REFERENCES` (greys and dark colours, dotted/dash-dotted: yardsticks, not contenders).  A
+reference on another RIS size keeps its colour and gets ", N=<n>" in its label.  Any other system found in the data
+gets a generated label and a spare colour, so nothing present is silently dropped (except in the fixed 2x3 grid of
+Fig. 4, which shows trained systems only).
 """
 
 from __future__ import annotations
@@ -55,7 +58,7 @@ class SystemStyle:
     label: str
     color: str
     marker: str
-    linestyle: str
+    linestyle: str | tuple  # a matplotlib line style: name or (offset, dash pattern)
 
     @property
     def key(self) -> tuple[str, int]:
@@ -71,26 +74,41 @@ SYSTEMS: tuple[SystemStyle, ...] = (
     SystemStyle("ddpg", 40, "DDPG, N=40", "#d62728", "v", "--"),
     SystemStyle("baseline1", 0, "Baseline 1 (w/o RIS)", "#7f7f7f", "x", ":"),
 )
-_BY_KEY = {s.key: s for s in SYSTEMS}
-_SPARE = ("#8c564b", "#e377c2", "#17becf", "#bcbd22", "#393b79", "#637939")
+#: Non-learning reference flights (the baselines layer's references module) and the model-based planner, N=20 RIS.
+REFERENCES: tuple[SystemStyle, ...] = (
+    SystemStyle("straight", 20, "Straight, θ=0", "#000000", "8", ":"),
+    SystemStyle("straight-cophase", 20, "Straight + co-phased RIS", "#8c564b", "*", "-."),
+    SystemStyle("straight-dinkelbach", 20, "Straight + Dinkelbach RIS", "#e377c2", "h", (0, (5, 1.5, 1, 1.5, 1, 1.5))),
+    SystemStyle("baseline3", 20, "Baseline 3 (planned, full CSI)", "#17becf", "p", (0, (6, 2))),
+)
+_BY_KEY = {s.key: s for s in (*SYSTEMS, *REFERENCES)}
+_REF_BY_ALGO = {s.algo: s for s in REFERENCES}
+_SPARE = ("#bcbd22", "#393b79", "#637939", "#843c39", "#7b4173", "#3182bd")
 _NAMES = {"td3": "TD3", "ddpg": "DDPG", "baseline1": "Baseline 1", "baseline2": "Baseline 2"}
 
 
 def system_style(algo: str, n_elements: int) -> SystemStyle:
-    """Style of a system; systems outside :data:`SYSTEMS` get a generated label and a spare colour."""
+    """Style of a system; systems outside :data:`SYSTEMS` / :data:`REFERENCES` get a generated label and a spare
+    colour (a reference on another N keeps its own style, labelled with its N)."""
     key = (str(algo), int(n_elements))
     if key in _BY_KEY:
         return _BY_KEY[key]
+    if key[0] in _REF_BY_ALGO:
+        ref = _REF_BY_ALGO[key[0]]
+        return SystemStyle(key[0], key[1], f"{ref.label}, N={key[1]}", ref.color, ref.marker, ref.linestyle)
     idx = (sum(map(ord, key[0])) + key[1]) % len(_SPARE)
     name = _NAMES.get(key[0], key[0])
     return SystemStyle(key[0], key[1], f"{name}, N={key[1]}", _SPARE[idx], "P", "-")
 
 
 def system_order(keys: list[tuple[str, int]]) -> list[tuple[str, int]]:
-    """Sort system keys: the paper's systems first (Fig. 4 order), then any others alphabetically."""
+    """Sort system keys: the paper's systems first (Fig. 4 order), then the references, then any others
+    alphabetically."""
     known = [s.key for s in SYSTEMS if s.key in keys]
-    other = sorted(k for k in set(keys) if k not in _BY_KEY)
-    return known + other
+    refs = sorted((k for k in set(keys) if k[0] in _REF_BY_ALGO),
+                  key=lambda k: ([s.algo for s in REFERENCES].index(k[0]), k[1]))
+    other = sorted(k for k in set(keys) if k not in _BY_KEY and k[0] not in _REF_BY_ALGO)
+    return known + refs + other
 
 
 @contextlib.contextmanager

@@ -1,4 +1,4 @@
-"""Fig. 4: per-episode and average rewards of TD3/DDPG and the baselines during training."""
+"""Fig. 4: per-episode and average rewards of TD3/DDPG and the baselines during training, seeds as the unit."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from risjam.figures.data import CI_NOTE_SEEDS, bootstrap_curve_ci, require, rows_of
+from risjam.figures.data import CI_NOTE_SEEDS, bootstrap_curve_ci, convergence_stats, require, rows_of
 from risjam.figures.style import PAGE_W, SYSTEMS, new_figure, style
 
 
@@ -22,14 +22,17 @@ def fig4(train: pd.DataFrame) -> Figure:
     """Fig. 4: 2x3 panels (a) TD3 N=20, (b) TD3 N=40, (c) Baseline 2 N=20, (d) DDPG N=20, (e) DDPG N=40,
     (f) Baseline 1 (w/o RIS).
 
-    Each panel: per-episode reward ``episode_reward`` (thin) and its running average r̄_i (thick); with several seeds,
-    the mean over seeds of each (the running average is taken per seed first) with a 95% bootstrap band over seeds.
-    The episode of maximum (seed-mean) per-episode reward is marked, as the paper quotes it ("maximum reward at the
-    654th episode").  A system absent from ``train`` keeps its panel, labelled "no data".
+    Each panel, over the training seeds: the per-episode reward ``episode_reward`` (thin, system colour) and its
+    running average r̄_i (thick black), each the mean over seeds (r̄_i taken per seed first) with a 95 % bootstrap
+    band over seeds; with several seeds, every seed's r̄_i as a light line.  Markers: the episode of maximum
+    seed-mean reward (gold star; the paper's "maximum reward at the 654th episode") and, per seed, the episode at which
+    its smoothed curve covers 95 % of its rise (``risjam.figures.data.convergence_stats``; grey ticks on the
+    x axis); the panel's note gives both statistics' spread over seeds.  A system absent from ``train`` keeps its
+    panel, labelled "no data".
     """
     train = require(train, "fig4", "train")
     with style():
-        fig = new_figure(PAGE_W, 3.9)
+        fig = new_figure(PAGE_W, 4.1)
         axes = fig.subplots(2, 3)
         for i, (ax, sty) in enumerate(zip(axes.flat, SYSTEMS, strict=True)):
             ax.set_title(f"({'abcdef'[i]}) {sty.label}")
@@ -43,25 +46,27 @@ def fig4(train: pd.DataFrame) -> Figure:
             episodes = wide.columns.to_numpy()
             per_ep = wide.to_numpy(float)  # (S, E)
             n_seeds = per_ep.shape[0]
+            avg = running_average(per_ep)
             m, lo, hi = bootstrap_curve_ci(per_ep)
-            am, alo, ahi = bootstrap_curve_ci(running_average(per_ep))
+            am, alo, ahi = bootstrap_curve_ci(avg)
             ax.plot(episodes, m, color=sty.color, lw=0.4, alpha=0.55, label="per-episode reward")
+            if n_seeds > 1:
+                for row in avg:
+                    ax.plot(episodes, row, color="0.35", lw=0.5, alpha=0.45)
             ax.plot(episodes, am, color="k", lw=1.4, label="average reward $\\bar r_i$")
             if n_seeds > 1:
                 ax.fill_between(episodes, lo, hi, color=sty.color, alpha=0.15, lw=0)
                 ax.fill_between(episodes, alo, ahi, color="k", alpha=0.25, lw=0)
             k = int(np.nanargmax(m))
             ax.plot(episodes[k], m[k], marker="*", ms=7, color="gold", mec="k", mew=0.5, ls="none")
-            ax.annotate(
-                f"max @ ep {int(episodes[k])}",
-                (episodes[k], m[k]),
-                xytext=(0.97, 0.05),
-                textcoords="axes fraction",
-                ha="right",
-                va="bottom",
-                fontsize=6.5,
-                arrowprops={"arrowstyle": "-", "lw": 0.5, "color": "0.3"},
-            )
+            stats = [convergence_stats(episodes[ok], row[ok]) for row in per_ep for ok in [~np.isnan(row)]]
+            conv = np.array([s["conv95_episode"] for s in stats])
+            peaks = np.array([s["max_reward_episode"] for s in stats])
+            ax.plot(conv, np.zeros_like(conv), transform=ax.get_xaxis_transform(), marker="|", ms=6, mew=1.0,
+                    color="0.3", ls="none", clip_on=False)
+            ax.text(0.97, 0.04, _spread_note(peaks, conv), transform=ax.transAxes, ha="right", va="bottom",
+                    fontsize=5.8, color="0.15", bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none",
+                                                       "alpha": 0.7})
             ax.text(0.03, 0.95, f"{n_seeds} seed{'s' if n_seeds > 1 else ''}", transform=ax.transAxes,
                     ha="left", va="top", fontsize=6, color="0.3")
         for ax in axes[-1]:
@@ -71,8 +76,21 @@ def fig4(train: pd.DataFrame) -> Figure:
         handles = [
             Line2D([], [], color="0.45", lw=0.6, label="per-episode reward (colour: system)"),
             Line2D([], [], color="k", lw=1.4, label="average reward $\\bar r_i$"),
+            Line2D([], [], color="0.35", lw=0.5, alpha=0.6, label="$\\bar r_i$ of each seed"),
             Line2D([], [], marker="*", ms=7, color="gold", mec="k", mew=0.5, ls="none", label="maximum reward"),
+            Line2D([], [], marker="|", ms=6, mew=1.0, color="0.3", ls="none",
+                   label="95 % of the rise reached (per seed)"),
         ]
         note = CI_NOTE_SEEDS if train["seed"].nunique() > 1 else None
-        fig.legend(handles=handles, loc="outside lower center", ncols=3, title=note, frameon=False)
+        fig.legend(handles=handles, loc="outside lower center", ncols=5, title=note, frameon=False)
     return fig
+
+
+def _spread_note(peaks: np.ndarray, conv: np.ndarray) -> str:
+    """Per-seed max-reward and 95 %-rise episodes: the value with one seed, else median [min-max] over seeds."""
+    def spread(x: np.ndarray) -> str:
+        if x.size == 1:
+            return f"{int(x[0])}"
+        return f"{np.median(x):.0f} [{int(x.min())}–{int(x.max())}]"
+
+    return f"max-reward ep {spread(peaks)}\n95 %-rise ep {spread(conv)}"

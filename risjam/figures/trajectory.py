@@ -1,7 +1,12 @@
-"""Figs. 5 and 6: the UAV trajectory of one representative test episode per system, in 3D and projected."""
+"""Figs. 5 and 6: the UAV trajectory of one representative test episode per system, in 3D and projected.
+
+The non-learning references are systems like any other (their own labels, ``risjam.figures.style.REFERENCES``); the
+three straight flights share one path, so all but the first are labelled "(same path)".
+"""
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
@@ -56,6 +61,19 @@ def representative_episodes(
     return float(duration_s), out
 
 
+def path_labels(trajs: dict[tuple[str, int], pd.DataFrame]) -> dict[tuple[str, int], str]:
+    """Legend label per system; a system flying exactly the path of one listed before it (the reference flights
+    differ only in their RIS phases) is labelled "(same path)", since its line hides under the other."""
+    out: dict[tuple[str, int], str] = {}
+    seen: list[np.ndarray] = []
+    for key, tr in trajs.items():
+        xyz = tr[["x", "y", "z"]].to_numpy(float)
+        same = any(p.shape == xyz.shape and np.allclose(p, xyz, atol=1e-6, rtol=0) for p in seen)
+        out[key] = system_style(*key).label + (" (same path)" if same else "")
+        seen.append(xyz)
+    return out
+
+
 def _landmarks(ax: Axes, landmarks: pd.DataFrame, dims: str) -> None:
     """Mark the landmarks present (``dims`` = "xy" or "xyz")."""
     for name, kw in LANDMARK_STYLE.items():
@@ -64,6 +82,12 @@ def _landmarks(ax: Axes, landmarks: pd.DataFrame, dims: str) -> None:
             continue
         coords = [[row[d].iloc[0]] for d in dims]
         ax.plot(*coords, ls="none", mec="k", mew=0.5, ms=6, zorder=5, **kw)
+
+
+def ground_level(landmarks: pd.DataFrame) -> float | None:
+    """The altitude floor z_min of the landmarks' ``ground`` row (absent in results made before the floor)."""
+    row = landmarks[landmarks["name"] == "ground"]
+    return float(row["z"].iloc[0]) if len(row) else None
 
 
 def _trajectories(test_steps: pd.DataFrame, landmarks: pd.DataFrame, fig: str, duration_s: float | None):
@@ -82,10 +106,19 @@ def fig5(test_steps: pd.DataFrame, landmarks: pd.DataFrame, duration_s: float | 
     with style():
         fig = new_figure(COLUMN_W, 3.3)
         ax = fig.add_subplot(projection="3d")
+        labels = path_labels(trajs)
         for key, tr in trajs.items():
             s = system_style(*key)
-            ax.plot(tr["x"], tr["y"], tr["z"], color=s.color, ls=s.linestyle, lw=1.1, label=s.label)
+            ax.plot(tr["x"], tr["y"], tr["z"], color=s.color, ls=s.linestyle, lw=1.1, label=labels[key])
         _landmarks(ax, landmarks, "xyz")
+        z0 = ground_level(landmarks)
+        if z0 is not None:  # the ground plane z = z_min under the flights
+            (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+            gx, gy = np.meshgrid([x0, x1], [y0, y1])
+            ax.plot_surface(gx, gy, np.full_like(gx, z0), color="#8c6d46", alpha=0.18, linewidth=0, zorder=0)
+            ax.set_xlim(x0, x1)
+            ax.set_ylim(y0, y1)
+            ax.set_zlim(bottom=min(ax.get_zlim()[0], z0))
         ax.set_xlabel("x (m)", labelpad=-4)
         ax.set_ylabel("y (m)", labelpad=-4)
         ax.set_zlabel("z (m)", labelpad=-6)
@@ -106,10 +139,11 @@ def fig6(test_steps: pd.DataFrame, landmarks: pd.DataFrame, duration_s: float | 
     with style():
         fig = new_figure(COLUMN_W, 5.0)
         ax_xy, ax_z = fig.subplots(2, 1, height_ratios=[1.35, 1])
+        labels = path_labels(trajs)
         for key, tr in trajs.items():
             s = system_style(*key)
-            ax_xy.plot(tr["x"], tr["y"], color=s.color, ls=s.linestyle, lw=1.1, label=s.label)
-            ax_z.plot(tr["t"], tr["z"], color=s.color, ls=s.linestyle, lw=1.1, label=s.label)
+            ax_xy.plot(tr["x"], tr["y"], color=s.color, ls=s.linestyle, lw=1.1, label=labels[key])
+            ax_z.plot(tr["t"], tr["z"], color=s.color, ls=s.linestyle, lw=1.1, label=labels[key])
         _landmarks(ax_xy, landmarks, "xy")
         ax_xy.set_xlabel("x (m)")
         ax_xy.set_ylabel("y (m)")
@@ -117,6 +151,14 @@ def fig6(test_steps: pd.DataFrame, landmarks: pd.DataFrame, duration_s: float | 
         ax_xy.set_title(f"(a) x-y projection, T = {t_used:g} s")
         fig.legend(*ax_xy.get_legend_handles_labels(), loc="outside lower center", ncols=3, fontsize=5.5,
                    frameon=False, handlelength=1.8, columnspacing=0.8)
+        z0 = ground_level(landmarks)
+        if z0 is not None:
+            lo = min(ax_z.get_ylim()[0], z0 - 5.0)
+            ax_z.axhspan(lo, z0, color="#8c6d46", alpha=0.25, lw=0)
+            ax_z.axhline(z0, color="#8c6d46", lw=0.8)
+            ax_z.text(0.01, z0, f" ground z = {z0:g} m", transform=ax_z.get_yaxis_transform(), fontsize=6,
+                      va="bottom", color="#5b4630")
+            ax_z.set_ylim(bottom=lo)
         ax_z.set_xlabel("t (s)")
         ax_z.set_ylabel("z (m)")
         ax_z.set_title("(b) altitude")

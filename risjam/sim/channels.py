@@ -180,7 +180,7 @@ def jammer_track(sc: Scenario, gens: list[np.random.Generator], n_steps: int) ->
       (stationary from the start, zero mean: no drift); p_0 = q_jammer, p_t = p_{t-1} + δ v_t.
       Draws: w_0..w_{n_steps} as ``standard_normal((n_steps + 1, 2))`` of each generator.
     * ``patrol``: the circle of radius R = ``jammer_patrol_radius_m`` around q_jammer at constant speed
-      ``jammer_speed_mps`` (arc length speed·δ per slot), p_t = q_J + R (cos φ_t, sin φ_t, 0), φ_t = φ_0 + s t δ v/R;
+      v = ``jammer_speed_mps`` (arc length v δ per slot): p_t = q_J + R (cos φ_t, sin φ_t, 0), φ_t = φ_0 + s t δ v/R;
       φ_0 ~ U[0, 2π) and the direction s = ±1 (equally likely) are drawn per episode (``uniform(0, 2π)``, then
       ``uniform() < 0.5`` for s = -1).
     * ``static``: q_jammer in every slot (no draws).
