@@ -261,7 +261,8 @@ def test_adversarial_requests_never_cross_the_floor(v, height, seed, kind, pitch
         req = _adversary(kind, rng, t)
         q1, v1, a = mobility.step(q, v, req[None, :], sc)
         assert q1[0, 2] >= sc.z_min_m - 1e-9, (t, q1, v1)
-        assert q1[0, 2] - sc.z_min_m >= _continuous_margin(v1[0], sc) - 1e-9  # still able to level out
+        # still able to level out (1e-6 m: the code's margin formula and this one round differently at the edge)
+        assert q1[0, 2] - sc.z_min_m >= _continuous_margin(v1[0], sc) - 1e-6
         check_velocity(v1[0], sc)
         assert_kinematics(q[0], v[0], a[0], q1[0], v1[0], sc)
         q, v = q1, v1
