@@ -53,6 +53,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
+from risjam.experiments.markdown import markdown_table, table
 from risjam.schema import LANDMARKS, TEST_EPISODES, TRAIN, read_table
 
 PAPER_MAX_EPISODE = {"td3 N=20": 654, "td3 N=40": 477, "ddpg N=20": 1607, "ddpg N=40": 2995,
@@ -566,11 +567,7 @@ def to_markdown(tables: dict[str, pd.DataFrame]) -> str:
         if df.empty:
             continue
         cols = [c for c in df.columns if c not in ("algo", "n_elements")]
-        body = df[cols]
-        head = "| " + " | ".join(cols) + " |\n|" + "---|" * len(cols)
-        lines = ["| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in r) + " |"
-                 for r in body.itertuples(index=False)]
-        parts.append(f"### {name}\n\n{head}\n" + "\n".join(lines))
+        parts.append(f"### {name}\n\n" + markdown_table(df[cols]))
     return "\n\n".join(parts) + "\n"
 
 
@@ -584,11 +581,6 @@ def _ci(lo: float, hi: float) -> str:
     if not (np.isfinite(lo) and np.isfinite(hi)):
         return "unbounded (1 seed)"
     return f"[{_num(lo)}, {_num(hi)}]"
-
-
-def _table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    return "\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head),
-                      *["| " + " | ".join(map(str, r)) + " |" for r in rows]])
 
 
 def _iqm_note(r) -> str:
@@ -618,7 +610,7 @@ def claims_markdown(out: dict[str, object]) -> str:
             rows = [r[:1] + r[2:] for r in rows]
         counts = sub.verdict.value_counts().to_dict()
         cols = head if group == "paper" else head[:1] + head[2:]
-        parts.append(f"{title}\n\n" + _table(cols, rows) + "\n\nCounts: " +
+        parts.append(f"{title}\n\n" + table(cols, rows) + "\n\nCounts: " +
                      ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
     skipped = out.get("skipped") or []
     if skipped:
@@ -635,7 +627,7 @@ def claims_markdown(out: dict[str, object]) -> str:
                 for r in reach.itertuples(index=False)]
         t = reach.duration_s.iloc[0]
         parts.append(f"### Which systems respect (1b): test episodes ending within the goal radius at T = {t:g} s\n\n"
-                     + _table(["system", "seeds", "episodes/seed", "fraction reached", "95 % CI", "per-seed range"],
+                     + table(["system", "seeds", "episodes/seed", "fraction reached", "95 % CI", "per-seed range"],
                               rows))
     conv: pd.DataFrame = out["convergence"]  # type: ignore[assignment]
     if not conv.empty:
@@ -656,7 +648,7 @@ def claims_markdown(out: dict[str, object]) -> str:
                      "no rise: seeds whose last-w level is not above their first-w level (their 95 %-rise episode "
                      "is w by definition). A curve that peaks and collapses reaches 95 % of its (low) final level "
                      "early: read the 95 %-rise episode together with the final level.\n\n" +
-                     _table(["system", "seeds", "episodes", "w", "max-reward episode", "paper", "95 %-rise episode",
+                     table(["system", "seeds", "episodes", "w", "max-reward episode", "paper", "95 %-rise episode",
                              "final level", "no rise"], rows))
     return "\n\n".join(parts) + "\n"
 
