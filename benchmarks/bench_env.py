@@ -183,7 +183,9 @@ def main():
           f"{'batch B=500 UAV-st/s':>21} {'naive B=500':>12} {'batch/naive':>12}")
     t_all = time.perf_counter()
     for n_el in (20, 40):
-        sc = load_scenario({"N": n_el})
+        # the naive reference models (1a)-(1f) and the channels, not the altitude floor's pull-up blend: keep the
+        # floor out of reach so both fly the same workload (the floor's own cost is not measured here)
+        sc = load_scenario({"N": n_el, "z_min_m": -1e7})
         check_same_workload(sc)
         env_sps = bench_env(n_el, 6000)
         naive1 = bench_naive(sc, 1, 600)
