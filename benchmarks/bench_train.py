@@ -12,7 +12,8 @@ depend on it).  Contenders:
 
 * ours        : risjam TD3 through its own BatchSim loop, S = 1 (the "our training" number)
 * ours-gym    : risjam TD3 agent driven through gymnasium.make("risjam/RisUav-v0") (B = 1 view of the same sim)
-* ours-ens8   : 8 seeds as one stacked ensemble through BatchSim (B = 8): total env steps/s over all seeds
+* ours-ensK   : K seeds as one stacked ensemble through BatchSim (B = K), e.g. ours-ens5 (the paper profile's 5 seeds)
+                and ours-ens8: total env steps/s over all seeds, on the one core
 * sb3, sbx    : Stable-Baselines3 / SBX TD3 ``learn()`` on the Gymnasium env
 Requires ``pip install stable-baselines3 sbx-rl "jax[cpu]" torch==2.13.0`` (the ``bench`` extra).
 """
@@ -44,12 +45,12 @@ def _worker(kind: str, steps: int, warmup: int, n: int) -> dict:
     start, stop = warmup + EPISODE, warmup + EPISODE + steps
     total = stop
 
-    if kind in ("ours", "ours-ens8"):
+    if kind == "ours" or kind.startswith("ours-ens"):
         from risjam.agents.td3 import TD3Config, TD3Ensemble
         from risjam.experiments.train import LoopState, run_episode
         from risjam.sim.batch import BatchSim
 
-        seeds = tuple(range(8 if kind == "ours-ens8" else 1))
+        seeds = tuple(range(int(kind.removeprefix("ours-ens")) if kind != "ours" else 1))
         sim = BatchSim(sc)
         agent = TD3Ensemble(sim.obs_dim, sim.action_dim, TD3Config(), seeds)
         st = LoopState()
@@ -146,7 +147,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=4800)
     p.add_argument("--warmup", type=int, default=900)
     p.add_argument("--N", type=int, default=20)
-    p.add_argument("--only", nargs="*", default=["ours", "ours-ens8", "ours-gym", "sb3", "sbx"])
+    p.add_argument("--only", nargs="*", default=["ours", "ours-ens5", "ours-ens8", "ours-gym", "sb3", "sbx"])
     p.add_argument("--repeat", type=int, default=1, help="rounds (contenders interleaved); best of the rounds counts")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     args = p.parse_args()

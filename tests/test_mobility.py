@@ -295,3 +295,84 @@ def test_scenario_rejects_a_start_or_goal_below_the_floor():
         load_scenario(z_min_m=10.0)
     with pytest.raises(RisjamError, match="q_goal"):
         load_scenario(q_goal=[100.0, 60.0, -5.0])
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# The compiled step against the vectorised numpy formulation of the same algorithm (written out here, independently:
+# candidates {0, 1, roots} evaluated at once, bisection on whole arrays)
+# ---------------------------------------------------------------------------------------------------------------------
+
+
+def _np_feasible(v, sc, tol=1e-9):
+    sp = np.linalg.norm(v, axis=-1)
+    return (sp <= sc.v_max * (1 + tol)) & (sp >= sc.v_min * (1 - tol)) & (
+        np.abs(v[..., 2]) <= np.sin(sc.pitch_max_rad) * sp * (1 + tol) + 1e-12)
+
+
+def _np_roots(a, b, c):
+    out = np.full(a.shape + (2,), np.nan)
+    lin = np.abs(a) <= 1e-14 * (np.abs(b) + np.abs(c) + 1e-300)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        sq = np.sqrt(np.where(b * b - 4 * a * c >= 0, b * b - 4 * a * c, np.nan))
+        out[:, 0] = np.where(lin, -c / b, (-b - sq) / (2 * a))
+        out[:, 1] = np.where(lin, np.nan, (-b + sq) / (2 * a))
+    return out
+
+
+def _np_scale(v, w, sc):
+    ww, vw, vv, s2 = np.sum(w * w, -1), np.sum(v * w, -1), np.sum(v * v, -1), np.sin(sc.pitch_max_rad) ** 2
+    cand = np.concatenate([np.zeros((len(v), 1)), np.ones((len(v), 1)), _np_roots(ww, 2 * vw, vv - sc.v_max ** 2),
+                           _np_roots(ww, 2 * vw, vv - sc.v_min ** 2),
+                           _np_roots(w[:, 2] ** 2 - s2 * ww, 2 * (v[:, 2] * w[:, 2] - s2 * vw), v[:, 2] ** 2 - s2 * vv)], 1)
+    valid = np.isfinite(cand) & (cand >= 0) & (cand <= 1)
+    cand = np.where(valid, cand, 0.0)
+    ok = _np_feasible(v[:, None, :] + cand[..., None] * w[:, None, :], sc) & valid
+    ok[:, 0] = True
+    return np.where(_np_feasible(v + w, sc), 1.0, np.max(np.where(ok, cand, 0.0), axis=1))
+
+
+def _np_safe(q, v, sc):
+    sp, horiz = np.linalg.norm(v, axis=-1), np.linalg.norm(v[..., :2], axis=-1)
+    need = np.where(v[..., 2] < 0, (sp * sp - sp * horiz) / sc.a_max + 0.5 * sc.a_max * sc.delta ** 2, 0.0)
+    return q[..., 2] - sc.z_min_m >= need - 1e-9
+
+
+def _np_pull_up(v, sc):
+    sp, horiz = np.linalg.norm(v, axis=-1), np.linalg.norm(v[:, :2], axis=-1)
+    pitch = np.arctan2(v[:, 2], horiz)
+    new = pitch + np.minimum(sc.a_max * sc.delta / sp, np.maximum(-pitch, 0.0))
+    heading = np.where(horiz[:, None] > 0, v[:, :2] / np.where(horiz > 0, horiz, 1.0)[:, None], [1.0, 0.0])
+    v_next = np.concatenate([heading * (sp * np.cos(new))[:, None], (sp * np.sin(new))[:, None]], axis=1)
+    return np.where((pitch < 0)[:, None], (v_next - v) / sc.delta, 0.0)
+
+
+def _np_step(q, v, a_req, sc):
+    kin = lambda a: (q + v * sc.delta + 0.5 * a * sc.delta ** 2, v + a * sc.delta)  # noqa: E731
+    a = np.clip(a_req, -sc.a_max, sc.a_max)
+    a = _np_scale(v, a * sc.delta, sc)[:, None] * a
+    a_up, lo, hi = _np_pull_up(v, sc), np.zeros(len(v)), np.ones(len(v))
+    unsafe = ~_np_safe(*kin(a), sc)
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        qn, vn = kin(mid[:, None] * a + (1 - mid[:, None]) * a_up)
+        ok = _np_feasible(vn, sc) & _np_safe(qn, vn, sc)
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+    a = np.where(unsafe[:, None], lo[:, None] * a + (1 - lo[:, None]) * a_up, a)
+    return (*kin(a), a)
+
+
+@pytest.mark.parametrize("pitch", [30.0, 60.0])
+def test_compiled_step_equals_the_vectorised_formulation(pitch):
+    """Random states on and near the floor's envelope, requests up to 1e6 m/s²: the same slot to 1e-12."""
+    sc = SC_FLOOR.replace(pitch_max_deg=pitch)
+    rng = np.random.default_rng(int(pitch))
+    n = 4000
+    sp, el, az = rng.uniform(sc.v_min, sc.v_max, n), rng.uniform(-1, 1, n) * sc.pitch_max_rad, rng.uniform(0, 7, n)
+    v = np.stack([sp * np.cos(el) * np.cos(az), sp * np.cos(el) * np.sin(az), sp * np.sin(el)], 1)
+    need = np.array([_continuous_margin(x, sc) for x in v])
+    q = np.stack([rng.uniform(-99, 99, n), rng.uniform(-99, 99, n), sc.z_min_m + need + rng.uniform(0, 1, n)], 1)
+    a_req = rng.uniform(-3, 3, (n, 3)) * rng.choice([1.0, 1e6], (n, 1))
+    ref = _np_step(q, v, a_req, sc)
+    assert (~_np_safe(q + v * sc.delta, v, sc)).sum() > n // 20  # many rows really exercise the blend
+    for got, want in zip(mobility.step(q, v, a_req, sc), ref):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)

@@ -18,64 +18,187 @@ A_max δ²/2, the margin's constant).  When the scaled request s·A would leave 
 λ s·A + (1 - λ) A_pull-up with the largest λ found by bisection that keeps (1e), (1f) and the safe set (λ = 0 always
 does).  So (1a), (1c)-(1f) and z >= z_min hold together for every request, with a feasible continuation from every
 reached state.
+
+The step is compiled (numba, one scalar loop per row): the constraint algebra above is a handful of flops per UAV, so
+numpy's per-call overhead on (B, 3) arrays dominated training (``benchmarks/bench_env.py`` measures the ratio).  The
+vectorised helpers below are thin loops over the same scalar functions, so every equation exists once.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from risjam.scenario import Scenario
 
 _TOL = 1e-9  # relative slack in the feasibility check (roots are boundary points, exact up to rounding)
+_BISECTION_ITERS = 30  # λ to 1e-9 of the blend with the pull-up
 
 
-def _roots(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Real roots of a s² + b s + c (degenerate a -> linear); (B,) coefficients -> (B, 2), NaN where none."""
-    out = np.full(a.shape + (2,), np.nan)
-    lin = np.abs(a) <= 1e-14 * (np.abs(b) + np.abs(c) + 1e-300)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        disc = b * b - 4 * a * c
-        sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
-        out[:, 0] = np.where(lin, -c / b, (-b - sq) / (2 * a))
-        out[:, 1] = np.where(lin, np.nan, (-b + sq) / (2 * a))
-    return out
+# ----------------------------------------------------------------------------------------------- scalar physics (row)
+@njit(cache=True, error_model="numpy")
+def _norm3(x: float, y: float, z: float) -> float:
+    return math.sqrt(x * x + y * y + z * z)
+
+
+@njit(cache=True, error_model="numpy")
+def _feasible(vx: float, vy: float, vz: float, v_min: float, v_max: float, sin_p: float, tol: float) -> bool:
+    """(1e) V_min <= ||V|| <= V_max and (1f) |V_z| <= sin ϑ ||V||, with relative slack tol."""
+    sp = _norm3(vx, vy, vz)
+    return sp <= v_max * (1 + tol) and sp >= v_min * (1 - tol) and abs(vz) <= sin_p * sp * (1 + tol) + 1e-12
+
+
+@njit(cache=True, error_model="numpy")
+def _margin(vx: float, vy: float, vz: float, a_max: float, delta: float) -> float:
+    """Height the pull-up loses from V: (s² - s ||V_xy||)/A_max + A_max δ²/2 when descending, else 0."""
+    if vz >= 0:
+        return 0.0
+    sp = _norm3(vx, vy, vz)
+    return (sp * sp - sp * math.sqrt(vx * vx + vy * vy)) / a_max + 0.5 * a_max * (delta * delta)
+
+
+@njit(cache=True, error_model="numpy")
+def _safe(z: float, vx: float, vy: float, vz: float, z_min: float, a_max: float, delta: float) -> bool:
+    return z - z_min >= _margin(vx, vy, vz, a_max, delta) - 1e-9
+
+
+@njit(cache=True, error_model="numpy")
+def _pull_up(v: np.ndarray, a_max: float, delta: float, out: np.ndarray) -> None:
+    """out <- the acceleration turning a descending v up by min(A_max δ/||V||, -pitch) at constant speed; 0 if level."""
+    sp = _norm3(v[0], v[1], v[2])
+    horiz = math.sqrt(v[0] * v[0] + v[1] * v[1])
+    pitch = math.atan2(v[2], horiz)
+    if pitch >= 0:
+        out[:] = 0.0
+        return
+    turn = min(a_max * delta / sp, -pitch)
+    hx, hy = (v[0] / horiz, v[1] / horiz) if horiz > 0 else (1.0, 0.0)
+    new = pitch + turn
+    c = sp * math.cos(new)
+    out[0] = (hx * c - v[0]) / delta
+    out[1] = (hy * c - v[1]) / delta
+    out[2] = (sp * math.sin(new) - v[2]) / delta
+
+
+@njit(cache=True, error_model="numpy")
+def _roots(a: float, b: float, c: float, out: np.ndarray, k: int) -> None:
+    """Real roots of a s² + b s + c into out[k], out[k + 1] (NaN where none; degenerate a -> the linear root)."""
+    if abs(a) <= 1e-14 * (abs(b) + abs(c) + 1e-300):
+        out[k] = -c / b
+        out[k + 1] = np.nan
+        return
+    disc = b * b - 4 * a * c
+    if disc >= 0:
+        sq = math.sqrt(disc)
+        out[k] = (-b - sq) / (2 * a)
+        out[k + 1] = (-b + sq) / (2 * a)
+    else:
+        out[k] = np.nan
+        out[k + 1] = np.nan
+
+
+@njit(cache=True, error_model="numpy")
+def _scale(v: np.ndarray, w: np.ndarray, v_min: float, v_max: float, sin_p: float) -> float:
+    """Largest s in [0, 1] with V + s w feasible (w = A δ): 1 if the full step is, else the best of {0, roots}."""
+    if _feasible(v[0] + w[0], v[1] + w[1], v[2] + w[2], v_min, v_max, sin_p, _TOL):
+        return 1.0
+    ww = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+    vw = v[0] * w[0] + v[1] * w[1] + v[2] * w[2]
+    vv = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    s2 = sin_p * sin_p
+    cand = np.empty(6)
+    _roots(ww, 2 * vw, vv - v_max * v_max, cand, 0)  # ||V + s w||² = V_max²
+    _roots(ww, 2 * vw, vv - v_min * v_min, cand, 2)  # ||V + s w||² = V_min²
+    _roots(w[2] * w[2] - s2 * ww, 2 * (v[2] * w[2] - s2 * vw), v[2] * v[2] - s2 * vv, cand, 4)  # V_z² = sin²ϑ||V||²
+    best = 0.0  # s = 0 keeps the current (feasible) velocity
+    for s in cand:
+        if s > best and s <= 1.0 and _feasible(v[0] + s * w[0], v[1] + s * w[1], v[2] + s * w[2],
+                                               v_min, v_max, sin_p, _TOL):
+            best = s
+    return best
+
+
+@njit(cache=True, error_model="numpy")
+def _step_rows(q, v, a_req, a_max, delta, v_min, v_max, sin_p, z_min, q_out, v_out, a_out) -> None:
+    """mobility.step on rows (B, 3): clip (1d), scale for (1e)-(1f), blend with the pull-up to stay safe, (1a), (1c)."""
+    d2 = delta * delta
+    a, a_up, cand, w = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    qn, vn = np.empty(3), np.empty(3)
+    for i in range(q.shape[0]):
+        for k in range(3):
+            a[k] = min(max(a_req[i, k], -a_max), a_max)
+            w[k] = a[k] * delta
+        s = _scale(v[i], w, v_min, v_max, sin_p)
+        for k in range(3):
+            a[k] = s * a[k]
+            qn[k] = q[i, k] + v[i, k] * delta + 0.5 * a[k] * d2
+            vn[k] = v[i, k] + a[k] * delta
+        if not _safe(qn[2], vn[0], vn[1], vn[2], z_min, a_max, delta):
+            _pull_up(v[i], a_max, delta, a_up)
+            lo, hi = 0.0, 1.0  # invariant: lo feasible (λ = 0 is the pull-up)
+            for _ in range(_BISECTION_ITERS):
+                mid = 0.5 * (lo + hi)
+                for k in range(3):
+                    cand[k] = mid * a[k] + (1 - mid) * a_up[k]
+                    qn[k] = q[i, k] + v[i, k] * delta + 0.5 * cand[k] * d2
+                    vn[k] = v[i, k] + cand[k] * delta
+                if (_feasible(vn[0], vn[1], vn[2], v_min, v_max, sin_p, _TOL)
+                        and _safe(qn[2], vn[0], vn[1], vn[2], z_min, a_max, delta)):
+                    lo = mid
+                else:
+                    hi = mid
+            for k in range(3):
+                a[k] = lo * a[k] + (1 - lo) * a_up[k]
+                qn[k] = q[i, k] + v[i, k] * delta + 0.5 * a[k] * d2
+                vn[k] = v[i, k] + a[k] * delta
+        for k in range(3):
+            q_out[i, k], v_out[i, k], a_out[i, k] = qn[k], vn[k], a[k]
+
+
+@njit(cache=True, error_model="numpy")
+def _margin_rows(v, a_max, delta, out) -> None:
+    for i in range(v.shape[0]):
+        out[i] = _margin(v[i, 0], v[i, 1], v[i, 2], a_max, delta)
+
+
+@njit(cache=True, error_model="numpy")
+def _feasible_rows(v, v_min, v_max, sin_p, tol, out) -> None:
+    for i in range(v.shape[0]):
+        out[i] = _feasible(v[i, 0], v[i, 1], v[i, 2], v_min, v_max, sin_p, tol)
+
+
+@njit(cache=True, error_model="numpy")
+def _pull_up_rows(v, a_max, delta, out) -> None:
+    for i in range(v.shape[0]):
+        _pull_up(v[i], a_max, delta, out[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _scale_rows(v, a, delta, v_min, v_max, sin_p, out) -> None:
+    for i in range(v.shape[0]):
+        out[i] = _scale(v[i], a[i] * delta, v_min, v_max, sin_p)
+
+
+# ----------------------------------------------------------------------------------------- vectorised public helpers
+def _rows(x: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(x, dtype=np.float64).reshape(-1, 3))
 
 
 def feasible_velocity(v: np.ndarray, sc: Scenario, tol: float = _TOL) -> np.ndarray:
     """(1e) and (1f) for velocities v (..., 3) -> bool (...)."""
-    speed = np.linalg.norm(v, axis=-1)
-    pitch_ok = np.abs(v[..., 2]) <= np.sin(sc.pitch_max_rad) * speed * (1 + tol) + 1e-12
-    return (speed <= sc.v_max * (1 + tol)) & (speed >= sc.v_min * (1 - tol)) & pitch_ok
+    v = np.asarray(v, dtype=np.float64)
+    out = np.empty(v.size // 3, dtype=np.bool_)
+    _feasible_rows(_rows(v), sc.v_min, sc.v_max, math.sin(sc.pitch_max_rad), tol, out)
+    return out.reshape(v.shape[:-1])
 
 
 def feasible_scale(v: np.ndarray, a: np.ndarray, sc: Scenario) -> np.ndarray:
-    """Largest s in [0, 1] with V + s·A·δ feasible; v, a: (B, 3) -> (B,).
-
-    Rows where the full step s = 1 is feasible (most slots) are answered without the roots.
-    """
-    w = a * sc.delta
-    out = np.ones(v.shape[0])
-    limited = ~feasible_velocity(v + w, sc)
-    if limited.any():
-        out[limited] = _scale_by_roots(v[limited], w[limited], sc)
+    """Largest s in [0, 1] with V + s·A·δ feasible; v, a: (B, 3) -> (B,)."""
+    out = np.empty(len(v))
+    _scale_rows(_rows(v), _rows(a), sc.delta, sc.v_min, sc.v_max, math.sin(sc.pitch_max_rad), out)
     return out
-
-
-def _scale_by_roots(v: np.ndarray, w: np.ndarray, sc: Scenario) -> np.ndarray:
-    """feasible_scale for rows whose full step is infeasible: the best of {0, 1, boundary roots}; w = A·δ."""
-    ww, vw, vv = np.sum(w * w, -1), np.sum(v * w, -1), np.sum(v * v, -1)
-    s2 = np.sin(sc.pitch_max_rad) ** 2
-    cand = np.concatenate([
-        np.zeros((v.shape[0], 1)), np.ones((v.shape[0], 1)),
-        _roots(ww, 2 * vw, vv - sc.v_max**2),  # ||V + s w||² = V_max²
-        _roots(ww, 2 * vw, vv - sc.v_min**2),  # ||V + s w||² = V_min²
-        _roots(w[:, 2] ** 2 - s2 * ww, 2 * (v[:, 2] * w[:, 2] - s2 * vw), v[:, 2] ** 2 - s2 * vv),  # V_z² = sin²ϑ||V||²
-    ], axis=1)
-    valid = np.isfinite(cand) & (cand >= 0) & (cand <= 1)
-    cand = np.where(valid, cand, 0.0)
-    ok = feasible_velocity(v[:, None, :] + cand[..., None] * w[:, None, :], sc) & valid
-    ok[:, 0] = True  # s = 0 keeps the current (feasible) velocity
-    return np.max(np.where(ok, cand, 0.0), axis=1)
 
 
 def descent_margin(v: np.ndarray, a_max: float, delta: float) -> np.ndarray:
@@ -85,15 +208,14 @@ def descent_margin(v: np.ndarray, a_max: float, delta: float) -> np.ndarray:
     add at most A_max δ²/2.
     """
     v = np.asarray(v, dtype=np.float64)
-    speed = np.linalg.norm(v, axis=-1)
-    horiz = np.linalg.norm(v[..., :2], axis=-1)
-    need = (speed * speed - speed * horiz) / a_max + 0.5 * a_max * delta**2
-    return np.where(v[..., 2] < 0, need, 0.0)
+    out = np.empty(v.size // 3)
+    _margin_rows(_rows(v), float(a_max), float(delta), out)
+    return out.reshape(v.shape[:-1])
 
 
 def safe(q: np.ndarray, v: np.ndarray, sc: Scenario) -> np.ndarray:
     """The floor's safe set: z - z_min >= descent_margin(v) (up to rounding); (B, 3) x 2 -> bool (B,)."""
-    return q[..., 2] - sc.z_min_m >= descent_margin(v, sc.a_max, sc.delta) - 1e-9
+    return np.asarray(q)[..., 2] - sc.z_min_m >= descent_margin(v, sc.a_max, sc.delta) - 1e-9
 
 
 def pull_up(v: np.ndarray, sc: Scenario) -> np.ndarray:
@@ -101,32 +223,10 @@ def pull_up(v: np.ndarray, sc: Scenario) -> np.ndarray:
 
     The velocity stays in its vertical plane (heading kept; +x if it has no horizontal part).
     """
-    speed = np.linalg.norm(v, axis=-1)
-    horiz = np.linalg.norm(v[:, :2], axis=-1)
-    pitch = np.arctan2(v[:, 2], horiz)
-    turn = np.minimum(sc.a_max * sc.delta / speed, np.maximum(-pitch, 0.0))
-    heading = np.where(horiz[:, None] > 0, v[:, :2] / np.where(horiz > 0, horiz, 1.0)[:, None], [1.0, 0.0])
-    new = pitch + turn
-    v_next = np.concatenate([heading * (speed * np.cos(new))[:, None], (speed * np.sin(new))[:, None]], axis=1)
-    return np.where((pitch < 0)[:, None], (v_next - v) / sc.delta, 0.0)
-
-
-def _kinematics(q: np.ndarray, v: np.ndarray, a: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray]:
-    """(1a) q' = q + V δ + A δ²/2 and (1c) V' = V + A δ."""
-    return q + v * delta + 0.5 * a * delta**2, v + a * delta
-
-
-def _blend_with_pull_up(q: np.ndarray, v: np.ndarray, a: np.ndarray, sc: Scenario, iters: int = 30) -> np.ndarray:
-    """λ a + (1 - λ) pull_up(v) with the largest λ (bisection) keeping (1e), (1f) and the safe set; rows (K, 3)."""
-    a_up = pull_up(v, sc)
-    lo, hi = np.zeros(v.shape[0]), np.ones(v.shape[0])  # invariant: lo feasible (λ = 0 is the pull-up)
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        cand = mid[:, None] * a + (1 - mid[:, None]) * a_up
-        qn, vn = _kinematics(q, v, cand, sc.delta)
-        ok = feasible_velocity(vn, sc) & safe(qn, vn, sc)
-        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
-    return lo[:, None] * a + (1 - lo[:, None]) * a_up
+    v = _rows(v)
+    out = np.empty_like(v)
+    _pull_up_rows(v, sc.a_max, sc.delta, out)
+    return out
 
 
 def step(q: np.ndarray, v: np.ndarray, a_req: np.ndarray, sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -135,11 +235,8 @@ def step(q: np.ndarray, v: np.ndarray, a_req: np.ndarray, sc: Scenario) -> tuple
     a_req is clipped per axis to [-A_max, A_max] (1d), scaled back until (1e)-(1f) hold for v_next, and blended with
     the pull-up where it would leave the floor's safe set (module docstring).
     """
-    a = np.clip(a_req, -sc.a_max, sc.a_max)
-    a = feasible_scale(v, a, sc)[:, None] * a
-    q_next, v_next = _kinematics(q, v, a, sc.delta)
-    unsafe = ~safe(q_next, v_next, sc)
-    if unsafe.any():
-        a[unsafe] = _blend_with_pull_up(q[unsafe], v[unsafe], a[unsafe], sc)
-        q_next, v_next = _kinematics(q, v, a, sc.delta)
-    return q_next, v_next, a
+    q, v, a_req = _rows(q), _rows(v), _rows(a_req)
+    q_out, v_out, a_out = np.empty_like(q), np.empty_like(v), np.empty_like(v)
+    _step_rows(q, v, a_req, sc.a_max, sc.delta, sc.v_min, sc.v_max, math.sin(sc.pitch_max_rad), sc.z_min_m,
+               q_out, v_out, a_out)
+    return q_out, v_out, a_out
