@@ -2,8 +2,9 @@
 
 ``paper`` is the paper's schedule (Table II: 3000 episodes of 300 steps; 500 noise-free test episodes per mission
 duration T = 5..40 s).  ``quick`` runs in minutes on a 2-core laptop and ``smoke`` in seconds, for CI; neither can show
-convergence (a stock TD3 here needs ~600-1000 episodes), they exercise the whole pipeline.  ``paper`` trains one
-seed, as the paper reports one training run per system; ``--seeds 0,1,2`` trains more side by side (one ensemble).
+convergence (a stock TD3 here needs ~600-1000 episodes), they exercise the whole pipeline.  ``paper`` trains five
+seeds side by side (one ensemble): the paper reports one training run per system, but one seed is a random draw
+(TD3 N=20 gave 1.30 / 4.01 / 0.95 bit/s/Hz at T = 30 s over three seeds), so seeds are the unit of evidence.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ PROFILES: dict[str, Profile] = {
                      durations_s=(5.0, 30.0, 40.0), trajectory_episodes=1, warmup_steps=300),
     "quick": Profile("quick", episodes=150, seeds=(0, 1), checkpoint_every=25, test_episodes=100,
                      durations_s=DURATIONS_S, trajectory_episodes=2, warmup_steps=3000),
-    "paper": Profile("paper", episodes=3000, seeds=(0,), checkpoint_every=100, test_episodes=500,
+    "paper": Profile("paper", episodes=3000, seeds=(0, 1, 2, 3, 4), checkpoint_every=100, test_episodes=500,
                      durations_s=DURATIONS_S, trajectory_episodes=3, warmup_steps=3000),
 }
 
