@@ -141,8 +141,13 @@ def test_calibration_rule_picks_the_smallest_value_meeting_two_of_three():
     value, table = calibrate(df, "zeta")
     assert value == "10"  # "3" has one seed within 10 m, "10" has two
     assert table.seeds_within_radius.tolist() == [0, 1, 2, 3]
-    value, _ = calibrate(_synthetic(["1", "3"], [[80, 90, 85], [50, 30, 40]]), "zeta")
+    value, table = calibrate(_synthetic(["1", "3", "10"], [[80, 90, 85], [50, 12, 40], [11, 200, 300]]), "zeta")
     assert value is None
+    # the fallback: median over seeds 85 / 40 / 200 m -> "3", although "10" has the single closest seed
+    assert table.median_over_seeds_m.tolist() == [85.0, 40.0, 200.0]
+    from risjam.experiments.sweep import closest
+
+    assert closest(table, "zeta") == "3"
 
 
 def test_choice_effect_is_welch_difference_of_seed_means():

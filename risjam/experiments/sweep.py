@@ -243,11 +243,19 @@ def calibrate(sweep: pd.DataFrame, key: str, algo: str = "td3", n_elements: int 
         ok = g.final_distance <= g.goal_radius_m
         rows.append({key: value, "seeds": len(g), "seeds_within_radius": int(ok.sum()),
                      "median_distances_m": " / ".join(f"{d:.1f}" for d in g.sort_values("seed").final_distance),
+                     "median_over_seeds_m": float(np.median(g.final_distance)),
                      "mean_rate": float(g.mean_rate.mean()), "meets_rule": bool(ok.sum() >= min_seeds)})
     table = pd.DataFrame(rows)
     table = table.iloc[np.argsort(table[key].astype(float).to_numpy())].reset_index(drop=True)
     passing = table[table.meets_rule]
     return (None if passing.empty else str(passing[key].iloc[0])), table
+
+
+def closest(table: pd.DataFrame, key: str) -> str:
+    """The fallback when no value meets the rule: the value whose median over seeds of the finishing distance is
+    smallest (ties: the smaller value), i.e. the one that comes nearest to (1b) for a typical seed."""
+    order = np.lexsort((table[key].astype(float).to_numpy(), table.median_over_seeds_m.to_numpy()))
+    return str(table[key].iloc[order[0]])
 
 
 def choice_effects(sweep: pd.DataFrame, duration_s: float = 30.0, level: float = 0.95) -> pd.DataFrame:
@@ -300,6 +308,9 @@ def _main(argv: Sequence[str] | None = None) -> None:
         value, table = calibrate(df, args.calibrate)
         print(markdown_table(table, ".2f"))
         print(f"\nsmallest {args.calibrate} meeting the rule: {value}")
+        if value is None:
+            print(f"no value meets it; closest (smallest median over seeds of the finishing distance): "
+                  f"{args.calibrate} = {closest(table, args.calibrate)}")
     effects = choice_effects(df)
     if not effects.empty:
         print(markdown_table(effects, ".2f"))
