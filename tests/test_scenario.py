@@ -137,7 +137,7 @@ def test_replace_validates():
     with pytest.raises(RisjamError):
         s.replace(v_min=100.0)
     s2 = s.replace(zeta=2.0, N=40)
-    assert s2.zeta == 2.0 and s2.n_elements == 40 and s.zeta == 1.0 and s.n_elements == 20
+    assert s2.zeta == 2.0 and s2.n_elements == 40 and s.zeta == 30.0 and s.n_elements == 20  # s is unchanged
 
 
 # --- override paths agree ---------------------------------------------------------------------------------------
