@@ -3,14 +3,22 @@
 One place for the writers, the readers and the tests.  Each table is a mapping column -> dtype, in column order, plus
 the key columns that identify one row uniquely.  Readers validate with :func:`read_table`, which raises a one-line
 :class:`RisjamError` for a missing file, a missing column, a wrong dtype, NaN or a duplicated key.
+
+The test tables carry ``nominal``: True on rows flown against the scenario's (trained) jammer position, False on the
+robustness rows of other positions (Fig 11), so that a groupby over ``df[df.nominal]`` compares like with like.
+Files written before the column existed still load: :func:`read_table` derives it from ``jammer_x``/``jammer_y`` and
+the scenario's jammer, found in ``landmarks.csv`` beside the file (a gathered results directory) or in the run's
+``config.json`` one level up (``<run>/test*/episodes.csv``).
 """
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from risjam.atomic import atomic_write_text
@@ -34,7 +42,7 @@ TRAIN = Table(
         "episode": "int64",  # 1-based training episode
         "episode_reward": "float64",  # sum over the episode of r_t, eq. (eq-reward)
         "mean_rate": "float64",  # mean of R_U^t over the episode, bit/s/Hz
-        "final_distance": "float64",  # ||q_T - q_F|| at the end of the episode, m
+        "final_distance": "float64",  # ‖q_T − q_F‖ at the end of the episode, m
         "steps": "int64",  # slots in the episode
     },
     ("algo", "n_elements", "seed", "episode"),
@@ -48,12 +56,13 @@ TEST_EPISODES = Table(
         "n_elements": "int64",
         "seed": "int64",  # training seed of the policy
         "duration_s": "float64",  # mission duration T
-        "jammer_x": "float64",
+        "jammer_x": "float64",  # jammer position of the test, m
         "jammer_y": "float64",
-        "episode": "int64",  # 0-based test episode
+        "nominal": "bool",  # True iff (jammer_x, jammer_y) is the scenario's (trained) jammer position
+        "episode": "int64",  # 0-based test episode index (fading key (TEST_STREAM, episode), the same for every system)
         "mean_rate": "float64",  # (1/T_w) sum_t R_U^t, bit/s/Hz
         "sum_rate": "float64",  # sum_t R_U^t
-        "final_distance": "float64",  # ||q_{T_w} - q_F||, m
+        "final_distance": "float64",  # ‖q_{T_w} − q_F‖, m
         "reached": "int64",  # 1 if final_distance <= the scenario's goal radius
     },
     ("algo", "n_elements", "seed", "duration_s", "jammer_x", "jammer_y", "episode"),
@@ -69,7 +78,8 @@ TEST_STEPS = Table(
         "duration_s": "float64",
         "jammer_x": "float64",
         "jammer_y": "float64",
-        "episode": "int64",
+        "nominal": "bool",  # True iff (jammer_x, jammer_y) is the scenario's (trained) jammer position
+        "episode": "int64",  # 0-based test episode index, as in test_episodes
         "t": "float64",  # time after the slot, s (slot index * delta)
         "x": "float64",
         "y": "float64",
@@ -133,12 +143,55 @@ def read_sweep(path: str | os.PathLike) -> pd.DataFrame:
 TABLES = {t.name: t for t in (TRAIN, TEST_EPISODES, TEST_STEPS, LANDMARKS)}
 
 
+def _as_bool(col: pd.Series, name: str) -> pd.Series:
+    """A boolean column from bools, 0/1 or the text True/False (``astype(bool)`` would call any text True)."""
+    if col.dtype == bool:
+        return col
+    text = col.astype(str).str.strip().str.lower().map({"true": True, "false": False, "1": True, "0": False,
+                                                         "1.0": True, "0.0": False})
+    if text.isna().any():
+        bad = col[text.isna()].iloc[0]
+        raise ValueError(f"column {name!r} holds {bad!r}, not True/False")
+    return text.astype(bool)
+
+
 def coerce(df: pd.DataFrame, table: Table) -> pd.DataFrame:
     """Return ``df`` with exactly the table's columns, in order, cast to their dtypes."""
     missing = [c for c in table.columns if c not in df.columns]
     if missing:
         raise RisjamError(f"{table.name} table lacks columns {missing}")
-    return df[list(table.columns)].astype(table.columns).reset_index(drop=True)
+    out = df[list(table.columns)].reset_index(drop=True)
+    for c in (c for c, d in table.columns.items() if d == "bool"):
+        out[c] = _as_bool(out[c], c)
+    return out.astype(table.columns)
+
+
+def with_nominal(df: pd.DataFrame, jammer: tuple[float, float]) -> pd.DataFrame:
+    """``df`` (a test table) with ``nominal`` set from its jammer columns: True where they equal ``jammer`` (x, y)."""
+    out = df.copy()
+    out["nominal"] = (np.isclose(out["jammer_x"].to_numpy(float), float(jammer[0]), rtol=0, atol=1e-6)
+                      & np.isclose(out["jammer_y"].to_numpy(float), float(jammer[1]), rtol=0, atol=1e-6))
+    return out
+
+
+def recorded_jammer(path: str | os.PathLike) -> tuple[float, float] | None:
+    """The scenario's jammer (x, y) for a test table at ``path``: from ``landmarks.csv`` beside it, else from the
+    run's ``config.json`` one directory up; None if neither exists."""
+    path = Path(path)
+    marks = path.parent / "landmarks.csv"
+    if marks.is_file():
+        lm = read_table(marks, LANDMARKS)
+        row = lm[lm["name"] == "jammer"]
+        if len(row):
+            return float(row["x"].iloc[0]), float(row["y"].iloc[0])
+    config = path.parent.parent / "config.json"
+    if config.is_file():
+        try:
+            q = json.loads(config.read_text())["scenario"]["q_jammer"]
+            return float(q[0]), float(q[1])
+        except (ValueError, KeyError, TypeError, IndexError) as exc:
+            raise RisjamError(f"corrupt run config {config}: {exc}") from None
+    return None
 
 
 def validate(df: pd.DataFrame, table: Table, where: str = "") -> pd.DataFrame:
@@ -158,8 +211,12 @@ def validate(df: pd.DataFrame, table: Table, where: str = "") -> pd.DataFrame:
     return out
 
 
-def read_table(path: str | os.PathLike, table: Table) -> pd.DataFrame:
-    """Read and validate one CSV; a missing or corrupt file raises :class:`RisjamError`."""
+def read_table(path: str | os.PathLike, table: Table, jammer: tuple[float, float] | None = None) -> pd.DataFrame:
+    """Read and validate one CSV; a missing or corrupt file raises :class:`RisjamError`.
+
+    A test table written before the ``nominal`` column existed gets it derived from ``jammer`` (x, y) or, by default,
+    from :func:`recorded_jammer`.
+    """
     path = Path(path)
     if not path.is_file():
         raise RisjamError(f"missing {table.name} CSV: {path}")
@@ -167,6 +224,12 @@ def read_table(path: str | os.PathLike, table: Table) -> pd.DataFrame:
         df = pd.read_csv(path)
     except Exception as exc:  # pandas raises many types for corrupt files
         raise RisjamError(f"corrupt CSV {path}: {exc}") from None
+    if "nominal" in table.columns and "nominal" not in df.columns and {"jammer_x", "jammer_y"} <= set(df.columns):
+        jammer = jammer if jammer is not None else recorded_jammer(path)
+        if jammer is None:
+            raise RisjamError(f"{path}: no 'nominal' column, and no landmarks.csv beside it or run config.json above "
+                              "it to derive it from")
+        df = with_nominal(df, jammer)
     return validate(df, table, where=str(path))
 
 

@@ -172,7 +172,7 @@ def _synthetic(tmp_path, seed_means: dict[tuple[str, int], list[float]], episode
                 for e in range(episodes):
                     rate = m + 0.01 * T + common[j, e]
                     dist = max(0.0, 100 - m * 10 + common[j, e])
-                    rows.append((algo, n, seed, T, -25.0, -25.0, e, rate, rate * 300, dist, int(dist <= 10)))
+                    rows.append((algo, n, seed, T, -25.0, -25.0, True, e, rate, rate * 300, dist, int(dist <= 10)))
     tmp_path.mkdir(parents=True, exist_ok=True)
     write_table(pd.DataFrame(rows, columns=list(TEST_EPISODES.columns)), tmp_path / "test_episodes.csv",
                 TEST_EPISODES)

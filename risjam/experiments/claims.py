@@ -54,7 +54,7 @@ import numpy as np
 import pandas as pd
 
 from risjam.experiments.markdown import markdown_table, table
-from risjam.schema import LANDMARKS, TEST_EPISODES, TRAIN, read_table
+from risjam.schema import TEST_EPISODES, TRAIN, read_table
 
 PAPER_MAX_EPISODE = {"td3 N=20": 654, "td3 N=40": 477, "ddpg N=20": 1607, "ddpg N=40": 2995,
                      "baseline1 N=0": 280, "baseline2 N=20": 1752}
@@ -459,11 +459,8 @@ def goal_reach(scores: dict[str, SystemScores], duration: float = T_NOMINAL) -> 
 def _read(results: Path) -> tuple[pd.DataFrame | None, pd.DataFrame, pd.DataFrame]:
     """train (None if absent: a results directory of references only), test episodes at the nominal jammer, all."""
     train = read_table(results / "train.csv", TRAIN) if (results / "train.csv").is_file() else None
-    test = read_table(results / "test_episodes.csv", TEST_EPISODES)
-    marks = read_table(results / "landmarks.csv", LANDMARKS).set_index("name")
-    jx, jy = marks.loc["jammer", "x"], marks.loc["jammer", "y"]
-    nominal = test[np.isclose(test.jammer_x, jx) & np.isclose(test.jammer_y, jy)]
-    return train, nominal, test
+    test = read_table(results / "test_episodes.csv", TEST_EPISODES)  # nominal: derived from landmarks for old files
+    return train, test[test.nominal], test
 
 
 def compute(results: str | Path, n_boot: int = N_BOOT) -> dict[str, object]:
@@ -486,9 +483,7 @@ def measure(results: str | Path) -> dict[str, pd.DataFrame]:
     """Tables of measured values: training maxima, test metrics vs T, robustness to the jammer position."""
     results = Path(results)
     train, nominal, test = _read(results)
-    marks = read_table(results / "landmarks.csv", LANDMARKS).set_index("name")
-    jx, jy = marks.loc["jammer", "x"], marks.loc["jammer", "y"]
-    moved = test[~(np.isclose(test.jammer_x, jx) & np.isclose(test.jammer_y, jy))]
+    moved = test[~test.nominal]
     if train is None:
         train = pd.DataFrame({c: pd.Series(dtype=d) for c, d in TRAIN.columns.items()})
 
@@ -526,9 +521,9 @@ def measure(results: str | Path) -> dict[str, pd.DataFrame]:
         both = test[test.duration_s == t_ref]
         robust = (both.groupby(["algo", "n_elements", "jammer_x", "jammer_y"])
                   .agg(mean_rate=("mean_rate", "mean"), final_distance=("final_distance", "mean"),
-                       reached=("reached", "mean")).reset_index())
+                       reached=("reached", "mean"), nominal=("nominal", "all")).reset_index())
         robust.insert(0, "system", [_label(a, n) for a, n in zip(robust.algo, robust.n_elements)])
-        robust["nominal"] = np.isclose(robust.jammer_x, jx) & np.isclose(robust.jammer_y, jy)
+        robust["nominal"] = robust.pop("nominal")  # last column, as before
         robust["duration_s"] = t_ref
     return {"training": training, "per_duration": per_t, "trends": trends, "robustness": robust,
             "seeds": seed_spread(train, nominal)}

@@ -87,6 +87,8 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
     jammers = list(jammers) if jammers else [tuple(base.q_jammer[:2])]
     ep_rows, step_rows = [], []
     for jx, jy in jammers:
+        nominal = bool(np.isclose(jx, base.q_jammer[0], rtol=0, atol=1e-6)
+                       and np.isclose(jy, base.q_jammer[1], rtol=0, atol=1e-6))
         for dur in durations_s:
             sc = scenario_for_test(base, dur).replace(q_jammer=[float(jx), float(jy), float(base.q_jammer[2])])
             if not learned:
@@ -95,7 +97,7 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
             for i, seed in enumerate(policy.seeds):
                 ep_rows.append(pd.DataFrame({
                     "algo": algo, "n_elements": n_elements, "seed": seed, "duration_s": float(dur),
-                    "jammer_x": float(jx), "jammer_y": float(jy), "episode": np.arange(episodes),
+                    "jammer_x": float(jx), "jammer_y": float(jy), "nominal": nominal, "episode": np.arange(episodes),
                     "mean_rate": per_ep["mean_rate"][i], "sum_rate": per_ep["sum_rate"][i],
                     "final_distance": per_ep["final_distance"][i],
                     "reached": (per_ep["final_distance"][i] <= sc.goal_radius_m).astype(np.int64),
@@ -105,7 +107,8 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
                 p = traj["position"][i].reshape(-1, 3)
                 step_rows.append(pd.DataFrame({
                     "algo": algo, "n_elements": n_elements, "seed": seed, "duration_s": float(dur),
-                    "jammer_x": float(jx), "jammer_y": float(jy), "episode": np.repeat(np.arange(n_traj), steps),
+                    "jammer_x": float(jx), "jammer_y": float(jy), "nominal": nominal,
+                    "episode": np.repeat(np.arange(n_traj), steps),
                     "t": np.round(t, 9), "x": p[:, 0], "y": p[:, 1], "z": p[:, 2],
                     "rate": traj["rate"][i].reshape(-1), "distance_to_goal": traj["distance"][i].reshape(-1),
                 }))

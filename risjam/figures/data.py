@@ -90,13 +90,15 @@ def landmark_jammer(landmarks: pd.DataFrame | None) -> tuple[float, float] | Non
 def nominal_rows(df: pd.DataFrame, jammer: Sequence[float] | None = None) -> pd.DataFrame:
     """Rows at the nominal jammer position, per system.
 
-    ``jammer=None``: each system's most frequent position (:func:`most_frequent_jammer`); otherwise the given
-    ``(x, y)``; a system without rows at the given position falls back to its most frequent one.
+    The rows the table marks ``nominal``; for a system without such rows (or a frame without the column) the rows
+    at ``jammer`` (x, y) if given, else its most frequent position (:func:`most_frequent_jammer`).
     """
     parts = []
     for key in systems(df):
         sub = rows_of(df, key)
-        picked = at_jammer(sub, jammer) if jammer is not None else sub.iloc[:0]
+        picked = sub[sub["nominal"].to_numpy(bool)] if "nominal" in sub.columns else sub.iloc[:0]
+        if len(picked) == 0 and jammer is not None:
+            picked = at_jammer(sub, jammer)
         if len(picked) == 0:
             picked = at_jammer(sub, most_frequent_jammer(sub))
         parts.append(picked)

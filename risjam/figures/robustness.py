@@ -33,12 +33,14 @@ NOMINAL_T = 30.0
 def fig11(test_episodes: pd.DataFrame, landmarks: pd.DataFrame | None = None,
           duration_s: float | None = None) -> Figure:
     """Fig. 11: grouped bars (one group per jammer position, one bar per TD3/DDPG system) of (a) mean data rate and
-    (b) mean finishing distance with 95% bootstrap CIs.  Nominal position: the landmarks' jammer if it was tested,
-    else the most frequent position.  Raises :class:`RisjamError` when no off-nominal position was tested."""
+    (b) mean finishing distance with 95% bootstrap CIs.  Nominal position: that of the rows marked ``nominal``, else
+    the landmarks' jammer if it was tested, else the most frequent position.  Raises :class:`RisjamError` when no
+    off-nominal position was tested."""
     df = require(test_episodes, "fig11", "test_episodes")
     df = df[df["algo"].isin(ROBUST_ALGOS)]
     require(df, "fig11", "test_episodes (TD3/DDPG rows)")
-    nominal = landmark_jammer(landmarks)
+    marked = df[df["nominal"].to_numpy(bool)] if "nominal" in df.columns else df.iloc[:0]
+    nominal = most_frequent_jammer(marked) if len(marked) else landmark_jammer(landmarks)
     if nominal is None or len(at_jammer(df, nominal)) == 0:
         nominal = most_frequent_jammer(df)
     off = df.drop(at_jammer(df, nominal).index)

@@ -15,9 +15,8 @@ from matplotlib.ticker import MaxNLocator
 from risjam.errors import RisjamError
 from risjam.figures.data import (
     at_duration,
-    at_jammer,
     landmark_jammer,
-    most_frequent_jammer,
+    nominal_rows,
     require,
     rows_of,
     systems,
@@ -40,7 +39,8 @@ def representative_episodes(
     test_steps: pd.DataFrame, landmarks: pd.DataFrame | None, duration_s: float | None = None
 ) -> tuple[float, dict[tuple[str, int], pd.DataFrame]]:
     """One trajectory per system: at T = ``duration_s`` (default 30 s if present, else the largest T), the nominal
-    jammer (the landmarks' jammer if tested, else the most frequent), the first seed and its first episode.
+    jammer (:func:`~risjam.figures.data.nominal_rows`, given the landmarks' jammer), the first seed and its first
+    episode.
 
     Returns the duration used and ``{system: rows sorted by t}``; systems without such rows are skipped.
     """
@@ -53,8 +53,7 @@ def representative_episodes(
         sub = at_duration(rows_of(test_steps, key), duration_s)
         if len(sub) == 0:
             continue
-        nominal = at_jammer(sub, jam) if jam is not None else sub.iloc[:0]
-        sub = nominal if len(nominal) else at_jammer(sub, most_frequent_jammer(sub))
+        sub = nominal_rows(sub, jam)
         sub = sub[sub["seed"] == sub["seed"].min()]
         sub = sub[sub["episode"] == sub["episode"].min()]
         out[key] = sub.sort_values("t")
