@@ -55,7 +55,8 @@ def make_results(
                     for k in range(test_episodes):
                         rate = 1.5 + 2 * skill + 0.03 * T - penalty + rng.normal(0, 0.15)
                         dist = max(0.0, 300 * (1 - skill * T / 40) + 20 * penalty + rng.normal(0, 10))
-                        eps.append((algo, n, seed, T, *jam, k, rate, rate * T / 0.1, dist, int(dist <= 5)))
+                        eps.append((algo, n, seed, T, *jam, jam == NOMINAL, k, rate, rate * T / 0.1, dist,
+                                    int(dist <= 5)))
             for k in range(2):
                 for T in (30.0, 40.0):
                     t = np.arange(1, int(round(T / delta)) + 1) * delta
@@ -64,7 +65,7 @@ def make_results(
                     pos = START + frac * (GOAL - START) + bend + rng.normal(0, 0.3, (t.size, 3))
                     d = np.linalg.norm(pos - GOAL, axis=1)
                     for ti, (x, y, z), di in zip(t, pos, d, strict=True):
-                        steps.append((algo, n, seed, T, *NOMINAL, k, ti, x, y, z, 2 + skill, di))
+                        steps.append((algo, n, seed, T, *NOMINAL, True, k, ti, x, y, z, 2 + skill, di))
     out.mkdir(parents=True, exist_ok=True)
     write_table(pd.DataFrame(train, columns=list(TRAIN.columns)), out / "train.csv", TRAIN)
     write_table(pd.DataFrame(eps, columns=list(TEST_EPISODES.columns)), out / "test_episodes.csv", TEST_EPISODES)
@@ -347,8 +348,9 @@ def test_render_uses_the_landmark_jammer_as_nominal(tmp_path, monkeypatch):
     eps = pd.read_csv(results / "test_episodes.csv")
     moved = eps[(eps.jammer_x == NOMINAL[0]) & (eps.jammer_y == NOMINAL[1])].copy()
     moved["jammer_x"], moved["jammer_y"] = -60.0, -60.0  # same count as the nominal rows, sorts first
-    pd.concat([eps[(eps.jammer_x == NOMINAL[0]) & (eps.jammer_y == NOMINAL[1])], moved]).to_csv(
-        results / "test_episodes.csv", index=False)
+    moved = moved.drop(columns="nominal")  # a file from before the nominal column: derived from landmarks.csv
+    pd.concat([eps[(eps.jammer_x == NOMINAL[0]) & (eps.jammer_y == NOMINAL[1])].drop(columns="nominal"), moved]
+              ).to_csv(results / "test_episodes.csv", index=False)
     seen = {}
 
     def spy(df, jammer=None, **kw):
@@ -407,3 +409,51 @@ def test_trajectory_figures_draw_the_ground(tables):
     assert not any(np.allclose(line.get_ydata(), -3.0) for line in f6_old.axes[1].lines)
     assert not [c for c in figures.fig5(tables["test_steps"], tables["landmarks"]).axes[0].collections
                 if c.__class__.__name__ == "Poly3DCollection"]
+
+
+def test_replot_of_unchanged_data_is_byte_identical_and_not_rewritten(results, tmp_path, monkeypatch):
+    """Figures carry no dates: a re-plot at another time gives the same bytes and leaves the files untouched."""
+    out = tmp_path / "figs"
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1000000000")  # matplotlib's clock for the PDF CreationDate
+    first = figures.render(results, out, ("4", "7"))
+    before = {p: (p.read_bytes(), p.stat().st_ino, p.stat().st_mtime_ns) for p in first}
+    for p in first:
+        os.utime(p, ns=(1, 1))  # a re-write would move the mtime
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
+    again = figures.render(results, out, ("4", "7"))
+    assert again == first
+    for p in again:
+        data, ino, _ = before[p]
+        assert p.read_bytes() == data, p.name
+        assert p.stat().st_ino == ino and p.stat().st_mtime_ns == 1, f"{p.name} was rewritten"
+    pdf = (out / "fig7.pdf").read_bytes()
+    assert b"/CreationDate" not in pdf and b"/ModDate" not in pdf
+    assert b"Software" not in (out / "fig7.png").read_bytes()[:4096]
+
+
+def test_a_changed_figure_is_rewritten(results, tmp_path):
+    out = tmp_path / "figs"
+    figures.render(results, out, "7")
+    (out / "fig7.png").write_bytes(b"stale")
+    from risjam.figures.render import draw, read_results
+
+    d = draw(read_results(results), out, "7")
+    assert (out / "fig7.png").read_bytes().startswith(b"\x89PNG")
+    assert d.unchanged == [out / "fig7.pdf"]
+
+
+def test_figures_lacking_inputs_are_skipped_with_a_notice(results, tmp_path):
+    from risjam.figures.render import draw, read_results
+
+    tables = read_results(results)
+    del tables["train"]
+    notes: list[str] = []
+    d = draw(tables, tmp_path / "figs", "all", notice=notes.append)
+    assert set(d.skipped) == {"4"} and notes == ["fig4 skipped: missing train.csv"]
+    assert sorted(p.name for p in d.paths) == sorted(f"fig{i}.{e}" for i in range(5, 12) for e in ("pdf", "png"))
+    only_nominal = {**tables, "test_episodes": tables["test_episodes"][tables["test_episodes"].nominal]}
+    d = draw(only_nominal, tmp_path / "figs2", ("11", "7"), notice=notes.append)
+    assert list(d.skipped) == ["11"] and notes[-1].startswith("fig11 skipped: no test_episodes rows with a jammer")
+    with pytest.raises(RisjamError, match="fig4: missing train.csv"):
+        draw(tables, tmp_path / "figs3", ("4", "7"))  # strict without a notice callback
+    assert not (tmp_path / "figs3").exists()

@@ -1,13 +1,18 @@
-"""Render-all entry point: tidy CSVs of a results directory in, ``figN.pdf`` / ``figN.png`` out.
+"""Render-all entry point: tidy tables (a results directory's CSVs, or frames gathered elsewhere) in, ``figN.pdf`` /
+``figN.png`` out.
 
 Every requested figure is built and rendered to bytes first; only then are files written, each atomically, so a
-failing figure (missing table, no data) leaves no partial or half-written output.
+failing figure (missing table, no data) leaves no partial or half-written output.  A file whose bytes are already on
+disk is not rewritten (figures carry no dates: :data:`risjam.figures.style.METADATA`), so re-plotting unchanged data
+changes nothing.  With a ``notice`` callback, a figure whose inputs are missing is skipped with a one-line notice
+instead of failing the whole selection.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
@@ -22,8 +27,8 @@ from risjam.figures.style import close, to_bytes
 from risjam.figures.testing import fig7, fig8, fig9, fig10
 from risjam.figures.training import fig4
 from risjam.figures.trajectory import fig5, fig6
-from risjam.schema import (BEYOND_CSI, BEYOND_JAMMER_MOTION, BEYOND_PHASE_BITS, BEYOND_RIS_SIZE, LANDMARKS,
-                           TEST_EPISODES, TEST_STEPS, TRAIN, Table, read_sweep, read_table)
+from risjam.schema import (BEYOND_CSI, BEYOND_JAMMER_MOTION, BEYOND_PHASE_BITS, BEYOND_RIS_SIZE, BEYOND_TABLES,
+                           LANDMARKS, TABLES, TEST_EPISODES, TEST_STEPS, TRAIN, Table, read_sweep, read_table)
 
 #: figure id -> (function, tables it reads, in argument order).
 #: Figs 7-10 also take the landmarks' jammer, when landmarks.csv exists, as the nominal position: with robustness
@@ -65,47 +70,113 @@ def figure_ids(figs: str | int | Iterable[str | int] = "all") -> list[str]:
     return out
 
 
-def render(
-    results_dir: str | os.PathLike, out_dir: str | os.PathLike, figs: str | int | Iterable[str | int] = "all"
-) -> list[Path]:
-    """Draw the requested figures from ``results_dir/{train,test_episodes,test_steps,landmarks}.csv`` (only the
-    tables they need) into ``out_dir/figN.{pdf,png}``; returns the written paths."""
+SWEEP = "sweep"  # the key of a sweep.csv in a tables mapping
+
+
+@dataclass
+class Drawn:
+    """What :func:`draw` did: every figure file of the selection, the ones already identical on disk (not
+    rewritten), and the figures skipped with the reason."""
+
+    paths: list[Path] = field(default_factory=list)
+    unchanged: list[Path] = field(default_factory=list)
+    skipped: dict[str, str] = field(default_factory=dict)
+
+
+def read_results(results_dir: str | os.PathLike, names: Iterable[str] | None = None) -> dict[str, pd.DataFrame]:
+    """The tidy tables present in a results directory (all, or those in ``names``), by table name (``sweep`` for
+    ``sweep.csv``); absent files are simply absent, a corrupt one raises :class:`RisjamError`."""
+    results_dir = Path(results_dir)
+    wanted = None if names is None else set(names)
+    out: dict[str, pd.DataFrame] = {}
+    for table in (*TABLES.values(), *BEYOND_TABLES.values()):
+        path = results_dir / f"{table.name}.csv"
+        if (wanted is None or table.name in wanted) and path.is_file():
+            out[table.name] = read_table(path, table)
+    if (wanted is None or SWEEP in wanted) and (results_dir / "sweep.csv").is_file():
+        out[SWEEP] = read_sweep(results_dir / "sweep.csv")
+    return out
+
+
+def inputs(figs: str | int | Iterable[str | int] = "all") -> set[str]:
+    """Names of the tables a figure selection reads (landmarks.csv too where it names the nominal jammer)."""
     ids = figure_ids(figs)
-    results_dir, out_dir = Path(results_dir), Path(out_dir)
+    extra = {LANDMARKS.name} if set(ids) & set(NOMINAL_JAMMER_FIGS) else set()
+    return {t for fid in ids for t in _inputs(fid)} | extra
+
+
+def _inputs(fid: str) -> tuple[str, ...]:
+    """Names of the tables figure ``fid`` needs."""
+    return (SWEEP,) if fid in SWEEP_FIGURES else tuple(t.name for t in FIGURES[fid][1])
+
+
+def draw(tables: Mapping[str, pd.DataFrame], out_dir: str | os.PathLike,
+         figs: str | int | Iterable[str | int] = "all", notice: Callable[[str], None] | None = None) -> Drawn:
+    """Draw the requested figures from ``tables`` (table name -> frame) into ``out_dir/figN.{pdf,png}``.
+
+    Without ``notice`` a figure lacking a table or data raises :class:`RisjamError` and nothing is written; with it,
+    such a figure is skipped and ``notice`` gets one line saying why.  "all" draws the beyond-the-paper figures only
+    where their own table is present.
+    """
+    ids = figure_ids(figs)
+    out_dir = Path(out_dir)
     if isinstance(figs, str) and figs.strip().lower() == "all":
-        ids = [f for f in ids if f not in OPTIONAL_FIGS or (results_dir / f"{FIGURES[f][1][0].name}.csv").is_file()]
-    cache: dict[str, pd.DataFrame] = {}
+        ids = [f for f in ids if f not in OPTIONAL_FIGS or FIGURES[f][1][0].name in tables]
+    drawn = Drawn()
     rendered: list[tuple[Path, bytes]] = []
     for fid in ids:
-        if fid == "sensitivity":
-            from risjam.figures.sensitivity import sensitivity
-
-            try:
-                fig = sensitivity(read_sweep(results_dir / "sweep.csv"))
-            except RisjamError as exc:
-                raise RisjamError(f"sensitivity: {exc}") from None
-            try:
-                rendered += [(out_dir / f"sensitivity.{fmt}", to_bytes(fig, fmt)) for fmt in FORMATS]
-            finally:
-                close(fig)
-            continue
-        func, tables = FIGURES[fid]
-        args = []
-        for table in tables:
-            if table.name not in cache:
-                try:
-                    cache[table.name] = read_table(results_dir / f"{table.name}.csv", table)
-                except RisjamError as exc:
-                    raise RisjamError(f"fig{fid}: {exc}") from None
-            args.append(cache[table.name])
-        kwargs = {}
-        if fid in NOMINAL_JAMMER_FIGS and (results_dir / "landmarks.csv").is_file():
-            kwargs["jammer"] = landmark_jammer(read_table(results_dir / "landmarks.csv", LANDMARKS))
-        fig = func(*args, **kwargs)
+        name = "sensitivity" if fid in SWEEP_FIGURES else f"fig{fid}"
         try:
-            rendered += [(out_dir / f"fig{fid}.{fmt}", to_bytes(fig, fmt)) for fmt in FORMATS]
-        finally:
-            close(fig)
+            missing = [t for t in _inputs(fid) if t not in tables]
+            if missing:
+                what = "sweep.csv" if missing == [SWEEP] else ", ".join(f"{t}.csv" for t in missing)
+                raise RisjamError(f"{name}: missing {what}")
+            rendered += _render_one(fid, name, tables, out_dir)
+        except RisjamError as exc:
+            if notice is None:
+                raise
+            drawn.skipped[fid] = str(exc).removeprefix(f"{name}: ")
+            notice(f"{name} skipped: {drawn.skipped[fid]}")
     for path, data in rendered:
-        atomic_write_bytes(path, data)
-    return [p for p, _ in rendered]
+        if path.is_file() and path.read_bytes() == data:
+            drawn.unchanged.append(path)
+        else:
+            atomic_write_bytes(path, data)
+        drawn.paths.append(path)
+    return drawn
+
+
+def _render_one(fid: str, name: str, tables: Mapping[str, pd.DataFrame], out_dir: Path) -> list[tuple[Path, bytes]]:
+    if fid in SWEEP_FIGURES:
+        from risjam.figures.sensitivity import sensitivity
+
+        try:
+            fig = sensitivity(tables[SWEEP])
+        except RisjamError as exc:
+            raise RisjamError(f"{name}: {exc}") from None
+    else:
+        func, needs = FIGURES[fid]
+        kwargs = {}
+        if fid in NOMINAL_JAMMER_FIGS and LANDMARKS.name in tables:
+            kwargs["jammer"] = landmark_jammer(tables[LANDMARKS.name])
+        try:
+            fig = func(*(tables[t.name] for t in needs), **kwargs)
+        except RisjamError as exc:
+            msg = str(exc)
+            raise RisjamError(msg if msg.startswith(f"{name}:") else f"{name}: {msg}") from None
+    try:
+        return [(out_dir / f"{name}.{fmt}", to_bytes(fig, fmt)) for fmt in FORMATS]
+    finally:
+        close(fig)
+
+
+def render(
+    results_dir: str | os.PathLike, out_dir: str | os.PathLike, figs: str | int | Iterable[str | int] = "all",
+    notice: Callable[[str], None] | None = None,
+) -> list[Path]:
+    """Draw the requested figures from the tidy CSVs of ``results_dir`` into ``out_dir/figN.{pdf,png}`` (see
+    :func:`draw`); returns the figure files (written, or already identical)."""
+    results_dir = Path(results_dir)
+    figure_ids(figs)  # an unknown id fails before any file is read
+    tables = read_results(results_dir, inputs(figs)) if results_dir.is_dir() else {}
+    return draw(tables, out_dir, figs, notice).paths

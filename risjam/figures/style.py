@@ -123,11 +123,16 @@ def new_figure(width: float, height: float) -> Figure:
     return Figure(figsize=(width, height), layout="constrained")
 
 
+#: file metadata without dates or version stamps, so that unchanged data re-plots to byte-identical files
+METADATA = {"pdf": {"CreationDate": None, "ModDate": None, "Creator": None, "Producer": None},
+            "png": {"Software": None}}
+
+
 def to_bytes(fig: Figure, fmt: str) -> bytes:
-    """Render ``fig`` to PDF/PNG bytes (PNG at :data:`PNG_DPI`)."""
+    """Render ``fig`` to PDF/PNG bytes (PNG at :data:`PNG_DPI`): the same figure gives the same bytes, whenever."""
     buf = io.BytesIO()
     with style():
-        fig.savefig(buf, format=fmt, dpi=PNG_DPI, bbox_inches="tight", pad_inches=0.02)
+        fig.savefig(buf, format=fmt, dpi=PNG_DPI, bbox_inches="tight", pad_inches=0.02, metadata=METADATA.get(fmt))
     return buf.getvalue()
 
 
