@@ -193,17 +193,30 @@ def test_cmd(
 @user_errors
 def plot_cmd(
     fig: str = typer.Option("all", "--fig", help="Figure 4..15, comma-separated, or all; sensitivity for a sweep dir."),
-    results: Path = typer.Option(Path("results"), "--results", help="Directory with the tidy CSVs."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output directory (default RESULTS/figures)."),
+    results: Optional[Path] = typer.Option(
+        None, "--results", help="A gathered results directory, a run directory or a directory of runs "
+        "(default: results, unless --run is given)."),
+    run: Optional[List[Path]] = typer.Option(
+        None, "--run", help="A run directory, or a directory of runs (repeatable; the runs are plotted together)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Output directory (default: SOURCE/figures for one "
+                                       "source; required for several)."),
 ) -> None:
-    """Render the paper's figures (and Fig 11) from tidy CSV alone."""
-    from risjam.figures import render
+    """Render the paper's figures (and Figs 11-15) from tidy CSV alone: of a reproduction, or of your own runs.
 
+    A figure whose inputs are missing (e.g. Fig 4 without train.csv) is skipped with a one-line notice; files whose
+    bytes would not change are left alone."""
+    from risjam.experiments.plot import default_out, plot
+
+    sources = ([results] if results is not None else []) + list(run or [])
+    sources = sources or [Path("results")]
     figs = "all" if fig == "all" else tuple(f.strip() for f in fig.split(","))
-    if out is not None or results.is_dir():  # the default RESULTS/figures only inside an existing results dir
-        ensure_writable_dir(out or results / "figures")
-    for path in render(results, out or results / "figures", figs):
-        typer.echo(f"wrote {path}")
+    target = out if out is not None else default_out(sources)
+    if out is not None or all(Path(s).is_dir() for s in sources):  # the default SOURCE/figures only in a directory
+        ensure_writable_dir(target)
+    plot(sources, target, figs, echo=typer.echo)
+
+
+REPRODUCE_OUT = Path("risjam-runs")
 
 
 @app.command("reproduce-all")
@@ -212,7 +225,8 @@ def reproduce_all_cmd(
     profile: str = typer.Option("smoke", "--profile", help="smoke | quick | paper"),
     seeds: Optional[str] = typer.Option(None, "--seeds"),
     episodes: Optional[int] = typer.Option(None, "--episodes"),
-    out: Path = typer.Option(Path("results"), "--out", help="Results directory (runs/, CSVs, figures/)."),
+    out: Path = typer.Option(REPRODUCE_OUT, "--out", help="Results directory (runs/, CSVs, figures/); the committed "
+                             "reproduction only with an explicit --out results."),
     executor: str = typer.Option("local", "--executor", help="local | ray"),
     address: Optional[str] = typer.Option(None, "--address", help="Ray cluster address (or RAY_ADDRESS)."),
     workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (default: cores)."),
@@ -220,7 +234,10 @@ def reproduce_all_cmd(
     systems: Optional[str] = typer.Option(None, "--systems",
                                           help="Subset, e.g. td3-N20,baseline1-N0 (default: all six)."),
 ) -> None:
-    """Train the six systems of Fig 4, test them, plot Figs 4-11; skips completed work (re-run = resume)."""
+    """Train the six systems of Fig 4, test them, plot Figs 4-11; skips completed work (re-run = resume).
+
+    A run made with another profile than --profile is an error; an existing test of a run is never replaced (a
+    test with other settings goes into its own test-<settings>/ directory)."""
     from risjam.experiments.reproduce import SYSTEMS, reproduce_all, run_name
 
     chosen = SYSTEMS

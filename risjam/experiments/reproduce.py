@@ -1,23 +1,31 @@
 """`reproduce-all`: train the six systems of Fig 4, fly the three reference flights, test all of them with the same
 protocol, gather tidy CSVs, render Figs 4-11, summarise.
 
-Each system is one sweep job writing its own run directory ``<out>/runs/<algo>-N<n>/``; the job is complete iff
-``test/DONE`` exists, so a re-run after an interruption (or from a committed ``results/``) only does what is missing.
-The references (``straight``, ``straight-cophase``, ``straight-dinkelbach``, :mod:`risjam.baselines.references`) need
-no training: their job writes ``config.json`` and runs the test protocol (seconds).
+Each system is one sweep job writing its own run directory ``<out>/runs/<algo>-N<n>/``; the job is complete iff its
+test directory holds ``DONE``, so a re-run after an interruption (or from a committed ``results/``) only does what is
+missing.  An existing test with other settings (e.g. a user's own ``risjam test``) is never replaced: the protocol's
+test then goes into ``test-<settings>/`` (:func:`risjam.experiments.gather.test_target`), and gathering picks the test
+with the protocol's settings.  A run trained with another profile than the one asked for is a one-line error before
+any work (:func:`check_profiles`), never a silent skip.  The references (``straight``, ``straight-cophase``,
+``straight-dinkelbach``, :mod:`risjam.baselines.references`) need no training: their job writes ``config.json`` and
+runs the test protocol (seconds).
 """
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Any, Callable
 
 import pandas as pd
 
+from risjam.errors import RisjamError
+from risjam.experiments.gather import GatheredRun, ProtocolSettings, gather, is_run_dir, pick_test, tables, test_target
+from risjam.experiments.gather import landmarks as scenario_landmarks
+from risjam.experiments.gather import write_tables
 from risjam.experiments.profiles import Profile
-from risjam.experiments.rundir import mark_complete
-from risjam.schema import LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN, read_table, write_table
+from risjam.experiments.rundir import mark_complete, read_config
 
 # (algo, N) of Fig 4 (a)-(f); Baseline 1 has no RIS.
 TRAINED_SYSTEMS: tuple[tuple[str, int], ...] = (
@@ -36,8 +44,23 @@ def run_name(algo: str, n: int) -> str:
     return f"{algo}-N{0 if algo == 'baseline1' else n}"
 
 
-def system_job(algo: str, n: int, profile: dict, scenario_overrides: dict, runs_dir: str) -> str:
-    """Train (resuming whatever exists) and test one system; a top-level function so worker processes can run it.
+def protocol(algo: str, profile: Profile, scenario) -> ProtocolSettings:
+    """The test protocol's settings for one system: the profile's durations, test and trajectory episodes; the
+    nominal jammer, plus :data:`ROBUSTNESS_JAMMERS` for TD3 and DDPG."""
+    jammers = [tuple(scenario.q_jammer[:2])]
+    if algo in ("td3", "ddpg"):
+        jammers += list(ROBUSTNESS_JAMMERS)
+    return ProtocolSettings.of(profile.durations_s, profile.test_episodes, jammers, profile.trajectory_episodes)
+
+
+def _profile(profile: dict) -> Profile:
+    return Profile(**{**profile, "seeds": tuple(profile["seeds"]), "durations_s": tuple(profile["durations_s"])})
+
+
+def system_job(algo: str, n: int, profile: dict, scenario_overrides: dict, runs_dir: str,
+               test_name: str = "test") -> str:
+    """Train (resuming whatever exists) and test one system into ``<run>/<test_name>``; a top-level function so
+    worker processes can run it.  A test already there with the protocol's settings is kept (only marked complete).
 
     A reference flight has nothing to train: its run directory is created and tested with the same protocol (same
     durations, test episodes and fading keys) as the trained systems.
@@ -47,7 +70,7 @@ def system_job(algo: str, n: int, profile: dict, scenario_overrides: dict, runs_
     from risjam.experiments.train import train
     from risjam.scenario import load_scenario
 
-    prof = Profile(**{**profile, "seeds": tuple(profile["seeds"]), "durations_s": tuple(profile["durations_s"])})
+    prof = _profile(profile)
     scenario = load_scenario({**scenario_overrides, "N": n})
     if algo in REFERENCES:
         from risjam.baselines.references import reference_run
@@ -55,31 +78,59 @@ def system_job(algo: str, n: int, profile: dict, scenario_overrides: dict, runs_
         run = reference_run(algo, scenario, Path(runs_dir), name=run_name(algo, n))
     else:
         run = train(algo, scenario, prof, Path(runs_dir), resume=True, progress=False, run_name=run_name(algo, n))
-    jammers = None
-    if algo in ("td3", "ddpg"):
-        jammers = [tuple(scenario.q_jammer[:2]), *ROBUSTNESS_JAMMERS]
-    evaluate(run, prof.durations_s, prof.test_episodes, jammers, prof.trajectory_episodes, run / "test")
-    mark_complete(run / "test")
+    settings = protocol(algo, prof, scenario)
+    test_dir = run / test_name
+    if pick_test(run, settings) != test_dir:
+        evaluate(run, settings.durations_s, settings.episodes, list(settings.jammers), settings.trajectory_episodes,
+                 test_dir)
+    mark_complete(test_dir)
     return str(run)
 
 
-def landmarks(scenario_overrides: dict) -> pd.DataFrame:
+#: profile fields that shape the training (the others only shape the test, which gets its own directory)
+TRAINING_FIELDS = ("name", "episodes", "seeds", "checkpoint_every", "warmup_steps")
+
+
+def _describe(profile: dict) -> str:
+    return f"{profile['name']}, {profile['episodes']} episodes, seeds {','.join(map(str, profile['seeds']))}"
+
+
+def check_profiles(runs_dir: Path, systems: tuple[tuple[str, int], ...], profile: Profile) -> None:
+    """Raise one RisjamError naming every existing run of ``systems`` that was trained with another profile."""
+    want = json.loads(json.dumps(profile.to_dict()))
+    bad = []
+    for algo, n in systems:
+        path = Path(runs_dir) / run_name(algo, n)
+        if not is_run_dir(path):
+            continue
+        had = read_config(path).get("profile")
+        if had is None:  # a reference or planner run: nothing trained
+            continue
+        if any(had.get(k) != want[k] for k in TRAINING_FIELDS):
+            bad.append(f"{path} was trained with profile {_describe(had)}")
+    if bad:
+        raise RisjamError(f"{'; '.join(bad)}, not the asked-for {_describe(want)}: ask for its profile, or write "
+                          "to another --out")
+
+
+def gathered_runs(runs_dir: Path, profile: Profile, scenario_overrides: dict) -> list[GatheredRun]:
+    """The runs to gather: every system of :data:`SYSTEMS` whose test with this protocol is complete, then any other
+    run directory under ``runs_dir`` (e.g. a planner run) with its default test, in that order."""
     from risjam.scenario import load_scenario
 
-    sc = load_scenario(scenario_overrides)
-    pts = {"start": sc.q_start, "goal": sc.q_goal, "bs": sc.q_bs, "jammer": sc.q_jammer, "ris": sc.q_ris,
-           "ground": [0.0, 0.0, sc.z_min_m]}  # the altitude floor: only its z is meaningful
-    return pd.DataFrame([{"name": k, "x": v[0], "y": v[1], "z": v[2]} for k, v in pts.items()])
+    managed = {run_name(a, n): (a, n) for a, n in SYSTEMS}
 
+    def settings_for(run: GatheredRun) -> ProtocolSettings | None:
+        if run.path.parent != Path(runs_dir) or run.path.name not in managed:
+            return None
+        algo, n = managed[run.path.name]
+        return protocol(algo, profile, load_scenario({**scenario_overrides, "N": n}))
 
-def gather(runs: list[Path], out: Path, scenario_overrides: dict) -> None:
-    """Concatenate every run's tables into ``out/{train,test_episodes,test_steps,landmarks}.csv``."""
-    for table, rel, name in ((TRAIN, "train.csv", "train.csv"), (TEST_EPISODES, "test/episodes.csv",
-                             "test_episodes.csv"), (TEST_STEPS, "test/steps.csv", "test_steps.csv")):
-        frames = [read_table(r / rel, table) for r in runs if (r / rel).is_file()]
-        if frames:
-            write_table(pd.concat(frames, ignore_index=True), out / name, table)
-    write_table(landmarks(scenario_overrides), out / "landmarks.csv", LANDMARKS)
+    runs = gather([runs_dir], settings_for) if Path(runs_dir).is_dir() else []
+    runs = [r for r in runs
+            if r.path.name not in managed or (r.test_dir is not None and (r.test_dir / "DONE").is_file())]
+    order = {name: i for i, name in enumerate(managed)}
+    return sorted(runs, key=lambda r: (order.get(r.path.name, len(order)), str(r.path)))
 
 
 def summary(out: Path) -> pd.DataFrame:
@@ -106,28 +157,6 @@ def summary(out: Path) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def render_available(out: Path, echo: Callable[[str], None] = print) -> list[Path]:
-    """All figures into ``out/figures``; when some cannot be drawn (e.g. only the references ran, so there is no
-    train.csv for Fig 4 and no TD3/DDPG for Fig 11), every figure that can be drawn, naming the others."""
-    from risjam.errors import RisjamError
-    from risjam.figures import render
-    from risjam.figures.render import FIGURES, OPTIONAL_FIGS
-
-    try:
-        return render(out, out / "figures", "all")
-    except RisjamError:
-        pass
-    paths: list[Path] = []
-    for fid, (_, tables) in FIGURES.items():
-        if fid in OPTIONAL_FIGS and not (out / f"{tables[0].name}.csv").is_file():
-            continue
-        try:
-            paths += render(out, out / "figures", fid)
-        except RisjamError as exc:
-            echo(f"fig{fid} not drawn: {exc}")
-    return paths
-
-
 def reproduce_all(profile: Profile, out: str | Path, executor: str = "local", address: str | None = None,
                   max_workers: int | None = None, scenario_overrides: dict[str, Any] | None = None,
                   echo: Callable[[str], None] = print,
@@ -135,18 +164,25 @@ def reproduce_all(profile: Profile, out: str | Path, executor: str = "local", ad
     """Run the reproduction of ``systems`` (default: the six trained systems and the three references) into ``out``;
     returns the summary table (also printed).
 
-    Figures and the summary cover every system whose run is complete in ``out``, not only those run now.
+    Figures and the summary cover every run gathered from ``out/runs`` (:func:`gathered_runs`), not only those run
+    now; a figure lacking its inputs is skipped with a notice.
     """
-    from risjam.errors import RisjamError
     from risjam.experiments.executors import Job, run_sweep
+    from risjam.figures import render
+    from risjam.scenario import load_scenario
 
     out = Path(out)
     overrides = dict(scenario_overrides or {})
     runs_dir = out / "runs"
-    jobs = [Job(name=run_name(a, n), fn=system_job,
-                kwargs={"algo": a, "n": n, "profile": profile.to_dict(), "scenario_overrides": overrides,
-                        "runs_dir": str(runs_dir)},
-                run_dir=runs_dir / run_name(a, n) / "test") for a, n in systems]
+    check_profiles(runs_dir, systems, profile)
+    jobs = []
+    for a, n in systems:
+        run = runs_dir / run_name(a, n)
+        test_dir = test_target(run, protocol(a, profile, load_scenario({**overrides, "N": n})))
+        jobs.append(Job(name=run_name(a, n), fn=system_job,
+                        kwargs={"algo": a, "n": n, "profile": profile.to_dict(), "scenario_overrides": overrides,
+                                "runs_dir": str(runs_dir), "test_name": test_dir.name},
+                        run_dir=test_dir))
     start = time.monotonic()
     done = [0]
 
@@ -158,9 +194,15 @@ def reproduce_all(profile: Profile, out: str | Path, executor: str = "local", ad
 
     echo(f"reproduce-all: profile {profile.name}, {len(jobs)} systems, seeds {list(profile.seeds)}, -> {out}")
     report = run_sweep(jobs, executor=executor, max_workers=max_workers, address=address, on_event=on_event)
-    finished = [runs_dir / run_name(a, n) for a, n in SYSTEMS if (runs_dir / run_name(a, n) / "test" / "DONE").is_file()]
-    gather(finished, out, overrides)
-    render_available(out, echo)
+    runs = gathered_runs(runs_dir, profile, overrides)
+    kept = {r.path for r in runs}
+    for a, n in SYSTEMS:
+        path = runs_dir / run_name(a, n)
+        if is_run_dir(path) and path not in kept and (a, n) not in systems:
+            echo(f"note: {path} not gathered: it has no complete test with profile {profile.name}'s protocol")
+    tabs = tables(runs, echo) if runs else {"landmarks": scenario_landmarks(load_scenario(overrides))}
+    write_tables(tabs, out)
+    render(out, out / "figures", "all", notice=echo)
     from risjam.experiments.claims import write as write_claims
 
     write_claims(out)  # claims.csv, goal_reach.csv, convergence.csv, claims.md: every verdict from the CSVs

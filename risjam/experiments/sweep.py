@@ -185,7 +185,7 @@ def run_sweep_grid(systems: Sequence[tuple[str, int]], grid: Mapping[str, list[s
     echo(f"sweep: {len(pts)} points x {len(systems)} systems, seeds {list(prof.seeds)}, "
          f"{prof.episodes} episodes -> {out}")
     report = run_sweep(jobs, executor=executor, max_workers=max_workers, address=address, on_event=on_event)
-    table = gather(out, list(grid), list(vary))
+    table = summarise(out, list(grid), list(vary))
     echo(f"sweep finished in {time.monotonic() - start:.1f} s; {len(table)} rows in {out / SWEEP_CSV}")
     if report.failed:
         raise RisjamError("failed sweep points: " + "; ".join(f"{k}: {v}" for k, v in report.failed.items()))
@@ -202,18 +202,19 @@ def _recorded_value(config: Mapping[str, Any], key: str) -> str:
     return str(value).lower() if isinstance(value, bool) else str(value)
 
 
-def gather(out: str | Path, grid_keys: Sequence[str], vary_keys: Sequence[str] = ()) -> pd.DataFrame:
-    """Summarise every complete run under ``out/runs`` into ``out/sweep.csv`` (atomically) and return it."""
-    from risjam.experiments.rundir import read_config
+def summarise(out: str | Path, grid_keys: Sequence[str], vary_keys: Sequence[str] = ()) -> pd.DataFrame:
+    """Summarise every complete run under ``out/runs`` (:func:`risjam.experiments.gather.gather`) into
+    ``out/sweep.csv`` (atomically) and return it."""
+    from risjam.experiments.gather import gather
 
     out = Path(out)
     keys = [*grid_keys, *vary_keys]
     table = sweep_table(keys)
     rows = []
-    for done in sorted((out / "runs").glob("*/*/test/DONE")):
-        run = done.parent.parent
-        config = read_config(run)
-        eps = read_table(run / "test" / "episodes.csv", TEST_EPISODES)
+    found = gather([out / "runs"], complete_only=True) if (out / "runs").is_dir() else []
+    for gathered in found:
+        run, config = gathered.path, gathered.config
+        eps = read_table(gathered.test_dir / "episodes.csv", TEST_EPISODES)
         values = {k: _recorded_value(config, k) for k in keys}
         varied = [k for k in vary_keys if any(part.startswith(f"{k}=") for part in run.name.split(","))]
         for (algo, n, seed, dur), g in eps.groupby(["algo", "n_elements", "seed", "duration_s"]):
