@@ -27,3 +27,96 @@ def test_every_scenario_field_is_documented_in_the_file():
     text = (ROOT / "risjam" / "scenario.toml").read_text()
     documented = set(re.findall(r"^(\w+)\s*=.*#\s*\[(?:paper|ours)\]", text, flags=re.M))
     assert documented == set(FIELD_TYPES)
+
+
+# --------------------------------------------------------------------------------------------- README code snippets
+def _python_snippets() -> list[str]:
+    return re.findall(r"^```python\n(.*?)^```", (ROOT / "README.md").read_text(), flags=re.M | re.S)
+
+
+def _run(snippet: str):
+    """Execute a snippet as a script; return the value of its last line when that is an expression."""
+    import ast
+
+    tree = ast.parse(snippet)
+    last = tree.body.pop() if tree.body and isinstance(tree.body[-1], ast.Expr) else None
+    env: dict = {"__name__": "__readme__"}
+    exec(compile(tree, "README.md", "exec"), env)
+    return eval(compile(ast.Expression(last.value), "README.md", "eval"), env) if last is not None else None
+
+
+def test_every_python_snippet_of_the_readme_runs(monkeypatch):
+    snippets = _python_snippets()
+    assert len(snippets) >= 2
+    monkeypatch.chdir(ROOT)  # the snippets read the committed results/
+    for snippet in snippets:
+        _run(snippet)
+
+
+def test_readme_pandas_snippet_gives_the_report_numbers(monkeypatch):
+    """The snippet's per-system mean rate at T = 30 s is the claims module's, and an independent computation's."""
+    import numpy as np
+    import pandas as pd
+
+    from risjam.experiments.claims import measure
+
+    (snippet,) = [s for s in _python_snippets() if "test_episodes.csv" in s]
+    monkeypatch.chdir(ROOT)
+    got = _run(snippet)
+    per_t = measure(ROOT / "results")["per_duration"]
+    want = per_t[per_t.duration_s == 30].set_index(["algo", "n_elements"]).mean_rate
+    assert got.sort_index().index.equals(want.sort_index().index)
+    assert np.allclose(got.sort_index().to_numpy(), want.sort_index().to_numpy(), rtol=0, atol=1e-12)
+    # independently of risjam: the rows at the landmarks' jammer, with plain pandas
+    raw = pd.read_csv(ROOT / "results" / "test_episodes.csv")
+    jam = pd.read_csv(ROOT / "results" / "landmarks.csv").set_index("name").loc["jammer"]
+    at = raw[(raw.jammer_x == jam.x) & (raw.jammer_y == jam.y) & (raw.duration_s == 30)]
+    plain = at.groupby(["algo", "n_elements"]).mean_rate.mean()
+    assert np.allclose(got.sort_index().to_numpy(), plain.sort_index().to_numpy(), rtol=0, atol=1e-12)
+    # the numbers of REPORT.md's per-duration table ("| td3 N=20 | 30.000 | 3.565 | ...")
+    report = (ROOT / "results" / "REPORT.md").read_text()
+    quoted = {(a, int(n)): float(v) for a, n, v in
+              re.findall(r"^\| (\w+) N=(\d+) \| 30\.000 \| (\d+\.\d{3}) \|", report, flags=re.M)}
+    assert {("td3", 20), ("td3", 40), ("ddpg", 20), ("baseline1", 0)} <= set(quoted)
+    for key, value in quoted.items():
+        assert round(float(got[key]), 3) == value, key
+
+
+# ---------------------------------------------------------------------------------------- README schema tables
+def _schema_comments() -> dict[str, dict[str, tuple[str, str]]]:
+    """table name -> column -> (dtype, inline comment) as written in risjam/schema.py."""
+    out: dict[str, dict[str, tuple[str, str]]] = {}
+    table = None
+    lines = (ROOT / "risjam" / "schema.py").read_text().splitlines()
+    for prev, line in zip([""] + lines, lines):
+        if re.match(r"^[A-Z_]+ = Table\($", prev):
+            m = re.match(r'^    "(\w+)",$', line)
+            table = m.group(1) if m else None
+            if table:
+                out[table] = {}
+            continue
+        if line.startswith(")"):
+            table = None
+        m = re.match(r'^\s+"(\w+)": "(\w+)",(?:\s+#\s*(.*))?$', line)
+        if m and table is not None:
+            out[table][m.group(1)] = (m.group(2), (m.group(3) or "").replace(" | ", ", "))
+    return out
+
+
+def test_readme_schema_tables_match_the_schema():
+    """Columns, dtypes, doc and key of every documented table; a column's meaning is schema.py's comment on it."""
+    from risjam.schema import TABLES
+
+    readme = (ROOT / "README.md").read_text()
+    comments = _schema_comments()
+    for name, table in TABLES.items():
+        m = re.search(rf"^\*\*`{name}`\*\* — (.*) Key: `(.*)`\.\n\n\| column \| dtype \| meaning \|\n"
+                      r"\|---\|---\|---\|\n((?:\|.*\|\n)+)", readme, flags=re.M)
+        assert m, f"README documents no {name} table"
+        assert m.group(1) == table.doc and m.group(2) == ", ".join(table.key)
+        rows = re.findall(r"^\| `(\w+)` \| (\w+) \| (.*?) ?\|$", m.group(3), flags=re.M)
+        assert [(c, d) for c, d, _ in rows] == list(table.columns.items()), name
+        for col, _, meaning in rows:
+            comment = comments.get(name, {}).get(col, ("", ""))[1]
+            if comment:
+                assert meaning.strip() == comment, f"{name}.{col}: README {meaning!r} vs schema {comment!r}"
