@@ -7,6 +7,7 @@ tests know independently which rows each table must hold.
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 
@@ -60,8 +61,8 @@ def fake_run(root: Path, algo: str, n: int, seeds=(0,), durations=(5.0, 30.0), j
         write_table(s_df, tdir / "steps.csv", TEST_STEPS)
     else:  # a file from before the nominal column
         tdir.mkdir(parents=True)
-        e_df.drop(columns="nominal").to_csv(tdir / "episodes.csv", index=False)
-        s_df.drop(columns="nominal").to_csv(tdir / "steps.csv", index=False)
+        e_df.drop(columns="nominal").to_csv(tdir / "episodes.csv", index=False, float_format="%.10g")
+        s_df.drop(columns="nominal").to_csv(tdir / "steps.csv", index=False, float_format="%.10g")
     (tdir / "test_config.json").write_text(json.dumps({"durations_s": list(durations), "episodes": episodes,
                                                        "jammers": [list(j) for j in jammers],
                                                        "trajectory_episodes": 1}))
@@ -164,6 +165,12 @@ def test_tables_of_runs_concatenate_and_refuse_duplicates(tmp_path):
     assert len(tabs["train"]) == 3 * 3 and len(tabs["test_episodes"]) == (2 * 2 * 2 + 2) * 3
     assert set(tabs["landmarks"].name) >= {"start", "goal", "bs", "jammer", "ris"}
     assert tuple(tabs["landmarks"].set_index("name").loc["jammer", ["x", "y"]]) == NOMINAL
+    assert tabs["landmarks"].set_index("name").loc["ground", "z"] == 0.0  # the shipped floor
+    legacy = fake_run(tmp_path / "legacy", "td3", 40)
+    config = json.loads((legacy / "config.json").read_text())
+    del config["scenario"]["z_min_m"]  # recorded before the floor existed: no ground to draw
+    (legacy / "config.json").write_text(json.dumps(config))
+    assert "ground" not in set(G.tables(G.gather([legacy]))["landmarks"].name)
     fake_run(tmp_path / "again", "td3", 20)
     with pytest.raises(RisjamError, match="both hold .* td3 N=20 seed 0"):
         G.load([tmp_path / "runs", tmp_path / "again"])
@@ -264,3 +271,18 @@ def test_reproduce_all_never_replaces_an_existing_test(tmp_path):
     reproduce_all(profile, out, max_workers=1, echo=lines.append, systems=(("straight-cophase", 20),))
     assert any("straight-cophase-N20 skipped" in ln for ln in lines), lines
     assert sorted(p.name for p in run.iterdir() if p.name.startswith("test")) == sorted(["test", named.name])
+
+
+def test_add_nominal_rewrites_old_tables_with_only_the_new_column(tmp_path):
+    run = fake_run(tmp_path / "res" / "runs", "td3", 20, jammers=(NOMINAL, MOVED), nominal_column=False)
+    new = fake_run(tmp_path / "res" / "runs", "ddpg", 20)
+    before = {p: p.read_bytes() for p in (tmp_path / "res").rglob("*.csv")}
+    assert sorted(G.add_nominal(tmp_path / "res")) == [run / "test" / "episodes.csv", run / "test" / "steps.csv"]
+    for path, old in before.items():
+        now = pd.read_csv(path)
+        if path.parent.parent == run:
+            assert now.nominal.dtype == bool and (now.nominal == (now.jammer_x == NOMINAL[0])).all()
+            assert now.drop(columns="nominal").equals(pd.read_csv(io.BytesIO(old)))
+        else:
+            assert path.read_bytes() == old, path  # tables that have the column are left alone
+    assert new.is_dir() and G.add_nominal(tmp_path / "res") == []

@@ -6,7 +6,8 @@ test episodes.  With ``test_slots = "paper"`` every test episode has the trained
 fading key ``(TEST_STREAM, e)`` whatever the system, seed or T, and every link has its own stream (``sim.batch``), so
 all systems -- any N, with or without RIS -- see the same direct-link fading: common random numbers.
 Outputs (tidy, schema in ``risjam.schema``): ``<run>/test/episodes.csv`` and ``<run>/test/steps.csv`` (per-slot
-trajectory of the first ``trajectory_episodes`` episodes per (seed, T, jammer)).
+trajectory of the first ``trajectory_episodes`` episodes per (seed, T, jammer)); ``nominal`` marks the rows flown
+against the run's own (trained) jammer position.
 """
 
 from __future__ import annotations

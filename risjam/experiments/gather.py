@@ -152,9 +152,14 @@ def gather(sources: Sequence[str | os.PathLike], settings_for: Callable[[Gathere
 
 
 def landmarks(scenario) -> pd.DataFrame:
-    """The landmarks table of a scenario: start, goal, bs, jammer, ris; ground carries the floor z_min in z."""
+    """The landmarks table of a scenario: start, goal, bs, jammer, ris; ground carries the floor z_min in z (no
+    ground row for a run recorded before the floor existed, whose z_min is the legacy "none")."""
+    from risjam.scenario import LEGACY_VALUES
+
     pts = {"start": scenario.q_start, "goal": scenario.q_goal, "bs": scenario.q_bs, "jammer": scenario.q_jammer,
-           "ris": scenario.q_ris, "ground": [0.0, 0.0, scenario.z_min_m]}  # the altitude floor: only its z matters
+           "ris": scenario.q_ris}
+    if scenario.z_min_m > LEGACY_VALUES["z_min_m"]:
+        pts["ground"] = [0.0, 0.0, scenario.z_min_m]  # the altitude floor: only its z matters
     return pd.DataFrame([{"name": k, "x": float(v[0]), "y": float(v[1]), "z": float(v[2])} for k, v in pts.items()])
 
 
@@ -257,3 +262,41 @@ def write_tables(tabs: Mapping[str, pd.DataFrame], out: Path) -> list[Path]:
 
     return [write_table(tabs[name], Path(out) / f"{name}.csv", TABLES[name]) for name in
             ("train", "test_episodes", "test_steps", "landmarks") if name in tabs]
+
+
+def add_nominal(root: str | os.PathLike) -> list[Path]:
+    """Rewrite, atomically, every test table under ``root`` that lacks the ``nominal`` column with it derived
+    (:func:`risjam.schema.read_table`); every other column is written as before.  Returns the rewritten files."""
+    from risjam.schema import TABLES
+
+    names = {"test_episodes.csv": "test_episodes", "test_steps.csv": "test_steps", "episodes.csv": "test_episodes",
+             "steps.csv": "test_steps"}
+    done = []
+    for path in sorted(Path(root).rglob("*.csv")):
+        table = names.get(path.name)
+        if table is None or (path.name in ("episodes.csv", "steps.csv") and not path.parent.name.startswith("test")):
+            continue
+        if "nominal" in pd.read_csv(path, nrows=0).columns:
+            continue
+        done.append(write_table(read_table(path, TABLES[table]), path, TABLES[table]))
+    return done
+
+
+def _main(argv: Sequence[str] | None = None) -> None:
+    """``python -m risjam.experiments.gather --add-nominal DIR``: the nominal column for the test tables under DIR."""
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m risjam.experiments.gather", description=_main.__doc__)
+    ap.add_argument("--add-nominal", type=Path, required=True, metavar="DIR")
+    args = ap.parse_args(argv)
+    try:
+        for path in add_nominal(args.add_nominal):
+            print(f"wrote {path}")
+    except RisjamError as exc:
+        print(f"risjam: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+if __name__ == "__main__":  # pragma: no cover
+    _main()
