@@ -298,3 +298,93 @@ def test_td3_learns_toy_task():
 def test_progress_bar_runs(tmp_path, capsys):
     tr.train("ddpg", SC, _prof(episodes=1, seeds=(0,)), tmp_path, hp_overrides=HP, progress=True)
     assert (tmp_path / "ddpg-N4" / "DONE").exists()
+
+
+def test_interrupt_inside_the_loop_names_the_last_checkpoint(tmp_path, monkeypatch):
+    """A KeyboardInterrupt after episode 3 (checkpoints every 2): TrainingInterrupted says episode 3, checkpoint 2."""
+    monkeypatch.setattr(tr, "_after_episode", lambda e: (_ for _ in ()).throw(KeyboardInterrupt) if e == 3 else None)
+    with pytest.raises(tr.TrainingInterrupted) as err:
+        _train(tmp_path)
+    exc = err.value
+    assert (exc.episode, exc.checkpoint, exc.total, exc.exit_code) == (3, 2, 4, 130)
+    assert torch.load(tmp_path / "td3-N4" / tr.CHECKPOINT, weights_only=False)["episode"] == 2
+
+
+def test_stop_request_checkpoints_the_episode_and_resume_stays_exact(tmp_path, monkeypatch):
+    """A stop request during episode 3 ends the run after it with a checkpoint at 3 (not a checkpoint multiple), and
+    resuming from that checkpoint reproduces the uninterrupted run byte for byte."""
+    import signal
+
+    full = _train(tmp_path / "full", profile=_prof(episodes=5))
+    stop = tr.StopRequest()
+    monkeypatch.setattr(tr, "_after_episode", lambda e: setattr(stop, "signum", signal.SIGTERM) if e == 3 else None)
+    with pytest.raises(tr.TrainingInterrupted) as err:
+        _train(tmp_path / "cut", profile=_prof(episodes=5), stop=stop)
+    assert (err.value.episode, err.value.checkpoint, err.value.exit_code) == (3, 3, 143)
+    cut = tmp_path / "cut" / "td3-N4"
+    assert torch.load(cut / tr.CHECKPOINT, weights_only=False)["episode"] == 3
+    assert len(read_table(cut / "train.csv", TRAIN)) == 6 and not (cut / "DONE").exists()
+    monkeypatch.setattr(tr, "_after_episode", lambda e: None)
+    _train(tmp_path / "cut", profile=_prof(episodes=5), resume=True)
+    assert (cut / "train.csv").read_bytes() == (full / "train.csv").read_bytes()
+    a, b = torch.load(full / "policy.pt", weights_only=False), torch.load(cut / "policy.pt", weights_only=False)
+    assert torch.equal(a["actor"], b["actor"])
+
+
+def test_stop_request_in_the_last_episode_completes_the_run(tmp_path, monkeypatch):
+    stop = tr.StopRequest()
+    monkeypatch.setattr(tr, "_after_episode", lambda e: setattr(stop, "signum", 2) if e == 4 else None)
+    run = _train(tmp_path, stop=stop)
+    assert (run / "DONE").exists()
+
+
+def test_stop_on_signals_first_asks_second_interrupts_then_restores():
+    import os
+    import signal
+
+    before = signal.getsignal(signal.SIGTERM)
+    with tr.stop_on_signals(stream=open(os.devnull, "w")) as stop:
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert stop.signum == signal.SIGTERM
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
+@pytest.mark.parametrize("total, every", [(1, 1), (3, 1), (50, 1), (51, 2), (100, 2), (101, 5), (150, 5), (250, 5),
+                                          (251, 10), (3000, 100), (100000, 2000)])
+def test_progress_every(total, every):
+    assert tr.progress_every(total) == every
+
+
+def test_progress_lines_report_the_episodes_means(tmp_path):
+    """Plain-text lines (for logs): first episode, every k-th and the last, each with the means over seeds and the
+    episodes since the previous line, as train.csv has them."""
+    import io
+
+    buf = io.StringIO()
+    prof = _prof(episodes=4)
+    with tr._Progress("lines", "td3-N4", 0, 4, 2, stream=buf) as bar:
+        bar.every = 2
+        run = _train(tmp_path, profile=prof)
+        df = read_table(run / "train.csv", TRAIN)
+        for e in range(1, 5):
+            rows = df[df.episode == e].to_dict("records")
+            bar.update(e, rows, 100.0)
+    lines = buf.getvalue().splitlines()
+    assert lines[0].startswith("td3-N4: starting of 4 x 2 seeds")
+    got = [re.match(r"td3-N4 episode (\d)/4  reward (\S+)  rate (\S+)  distance (\S+) m  elapsed \S+  ETA \S+$", ln)
+           for ln in lines[1:]]
+    assert all(got), lines
+    assert [int(m.group(1)) for m in got] == [1, 2, 4]
+    for m, window in zip(got, ([1], [2], [3, 4])):
+        w = df[df.episode.isin(window)]
+        assert m.group(2) == f"{w.episode_reward.mean():.1f}" and m.group(3) == f"{w.mean_rate.mean():.3f}"
+        assert m.group(4) == f"{w.final_distance.mean():.1f}"
+
+
+def test_progress_lines_mode_of_train(tmp_path, capsys):
+    tr.train("td3", SC, _prof(episodes=2, seeds=(0,)), tmp_path, hp_overrides=HP, progress="lines")
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("td3-N4: starting of 2 x 1 seed;") and out[1].startswith("td3-N4 episode 1/2  reward")
+    assert out[2].startswith("td3-N4 episode 2/2") and len(out) == 3

@@ -16,13 +16,17 @@ Regenerate the golden smoke CSV (only on purpose, after an intended change of th
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
+import signal
+import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterator, Literal, Mapping, Sequence, TextIO
 
 import numpy as np
 import pandas as pd
@@ -59,6 +63,58 @@ def make_sim(algo: str, scenario):
 
 def _after_episode(episode: int) -> None:
     """Hook called after every finished episode (tests raise here to simulate an interrupted run)."""
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Stopping on a signal
+# ---------------------------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class StopRequest:
+    """Set by :func:`stop_on_signals`' handlers; :func:`train` looks at it at every episode boundary."""
+
+    signum: int | None = None
+
+
+@contextlib.contextmanager
+def stop_on_signals(stream: TextIO | None = None) -> Iterator[StopRequest]:
+    """While active, the first SIGINT or SIGTERM asks :func:`train` to stop after the current episode, checkpointed;
+    a second one stops at once (KeyboardInterrupt).  Outside the main thread (no handlers possible) it does nothing."""
+    stop = StopRequest()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        if stop.signum is not None:
+            raise KeyboardInterrupt
+        stop.signum = signum
+        out = stream or sys.stderr
+        out.write(f"\n{signal.Signals(signum).name}: stopping after this episode, with a checkpoint "
+                  "(send it again to stop now)\n")
+        out.flush()
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """:func:`train` stopped by a signal (or KeyboardInterrupt) before its last episode; the run dir is resumable."""
+
+    def __init__(self, run_dir: Path, signum: int, episode: int, checkpoint: int, total: int):
+        super().__init__(f"interrupted at episode {episode} of {total}; last checkpoint: episode {checkpoint}")
+        self.run_dir, self.signum, self.episode, self.checkpoint = run_dir, signum, episode, checkpoint
+        self.total = total
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal number, the shell's convention (130 for SIGINT, 143 for SIGTERM)."""
+        return 128 + self.signum
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -219,8 +275,9 @@ def train(
     out_dir: Path,
     hp_overrides: Mapping[str, Any] | None = None,
     resume: bool = False,
-    progress: bool = True,
+    progress: bool | Literal["bar", "lines"] = True,
     run_name: str | None = None,
+    stop: StopRequest | None = None,
 ) -> Path:
     """Train ``algo`` on ``scenario`` for ``profile.episodes`` episodes x every seed of ``profile``; return the run dir.
 
@@ -228,6 +285,10 @@ def train(
     An existing non-empty run dir raises RisjamError unless ``resume``; ``resume`` continues from the last checkpoint
     (a run whose DONE exists is returned untouched) and reproduces the uninterrupted run's train.csv byte for byte, or
     raises RisjamError, leaving the run dir as it was, when there is no readable checkpoint to continue its rows from.
+    progress: True / "bar" = a rich progress bar, "lines" = a plain-text line every :func:`progress_every` episodes,
+    False = silent.  ``stop`` (from :func:`stop_on_signals`) set: the run is checkpointed at the end of the current
+    episode and TrainingInterrupted raised; a KeyboardInterrupt inside an episode raises TrainingInterrupted too, naming
+    the last checkpoint.
     """
     if algo not in ALGOS:
         raise RisjamError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
@@ -238,7 +299,8 @@ def train(
     if (run_dir / DONE).exists() and resume:
         return run_dir
     if run_dir.is_dir() and any(run_dir.iterdir()) and not resume:
-        raise RisjamError(f"run directory {run_dir} exists and is not empty; pass resume to continue it")
+        raise RisjamError(f"run directory {run_dir} exists and is not empty; continue it with --resume, "
+                          "or choose another --out")
     ensure_writable_dir(out_dir)
 
     torch.set_num_threads(1)  # small MLPs are overhead-bound: one thread per process is fastest (and deterministic)
@@ -249,33 +311,69 @@ def train(
     ensure_writable_dir(run_dir)
     atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2, default=str) + "\n")
 
-    n_steps = sc.n_steps
-    with torch.no_grad(), _Progress(progress, algo, n, state.episode, profile.episodes) as bar:
-        while state.episode < profile.episodes:
-            t0 = time.perf_counter()
-            episode = state.episode + 1
-            out = run_episode(agent, sim, episode, n_steps, profile.warmup_steps, state)
-            state.episode = episode
-            rows.extend(out)
-            if episode % profile.checkpoint_every == 0 or episode == profile.episodes:
-                _save_checkpoint(run_dir, agent, state, rows, algo, n)
-            bar.update(episode, float(np.mean([r["episode_reward"] for r in out])),
-                       agent.S * out[0]["steps"] / (time.perf_counter() - t0))
-            _after_episode(episode)
+    n_steps, total = sc.n_steps, profile.episodes
+    checkpointed = state.episode  # episode of the checkpoint on disk (0: none)
+    mode = {True: "bar", False: "off"}.get(progress, progress)  # type: ignore[call-overload]
+    try:
+        with torch.no_grad(), _Progress(mode, run_dir.name, state.episode, total, agent.S) as bar:
+            while state.episode < total:
+                t0 = time.perf_counter()
+                episode = state.episode + 1
+                out = run_episode(agent, sim, episode, n_steps, profile.warmup_steps, state)
+                state.episode = episode
+                rows.extend(out)
+                if episode % profile.checkpoint_every == 0 or episode == total:
+                    _save_checkpoint(run_dir, agent, state, rows, algo, n)
+                    checkpointed = episode
+                bar.update(episode, out, agent.S * out[0]["steps"] / (time.perf_counter() - t0))
+                _after_episode(episode)
+                if stop is not None and stop.signum is not None and episode < total:
+                    if checkpointed != episode:
+                        _save_checkpoint(run_dir, agent, state, rows, algo, n)
+                        checkpointed = episode
+                    raise TrainingInterrupted(run_dir, stop.signum, episode, checkpointed, total)
+    except TrainingInterrupted:
+        raise
+    except KeyboardInterrupt:
+        signum = stop.signum if stop is not None and stop.signum is not None else signal.SIGINT
+        raise TrainingInterrupted(run_dir, int(signum), state.episode, checkpointed, total) from None
     _write_rows(run_dir, rows, algo, n)
     _save_policy(run_dir, agent, algo, n)
     atomic_write_text(run_dir / DONE, time.strftime("%Y-%m-%dT%H:%M:%S") + "\n")
     return run_dir
 
 
-class _Progress:
-    """A rich progress bar (episode, mean reward over seeds, env steps/s summed over seeds), or nothing."""
+def progress_every(total: int) -> int:
+    """Episodes between plain-text progress lines: the smallest of 1, 2, 5, 10, 20, 50, ... giving <= 50 lines."""
+    step, k = 1, 0
+    while total > 50 * step:
+        k += 1
+        step = (1, 2, 5)[k % 3] * 10 ** (k // 3)
+    return step
 
-    def __init__(self, enabled: bool, algo: str, n: int, done: int, total: int):
-        self.enabled, self.label, self.done, self.total = enabled, f"{algo} N={n}", done, total
+
+def _clock(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+class _Progress:
+    """Training progress: a rich bar ("bar": episode, mean reward over seeds, env steps/s summed over seeds), a
+    plain-text line every :func:`progress_every` episodes ("lines"; for logs, nohup, pipes), or nothing ("off")."""
+
+    def __init__(self, mode: str, label: str, done: int, total: int, n_seeds: int, stream: TextIO | None = None):
+        self.mode, self.label, self.done, self.total, self.n_seeds = mode, label, done, total, n_seeds
+        self.stream, self.every = stream, progress_every(total)
+        self._window: list[dict] = []
+
+    def _print(self, text: str) -> None:
+        out = self.stream or sys.stdout
+        out.write(text + "\n")
+        out.flush()
 
     def __enter__(self) -> "_Progress":
-        if self.enabled:
+        self._t0 = time.perf_counter()
+        if self.mode == "bar":
             from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
             self._p = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -283,14 +381,33 @@ class _Progress:
                                TimeRemainingColumn())
             self._p.start()
             self._task = self._p.add_task(self.label, total=self.total, completed=self.done, reward=math.nan, sps=0.0)
+        elif self.mode == "lines":
+            seeds = f"{self.n_seeds} seed{'s' if self.n_seeds > 1 else ''}"
+            start = f"resuming at episode {self.done + 1}" if self.done else "starting"
+            every = "episode" if self.every == 1 else f"{self.every} episodes"
+            self._print(f"{self.label}: {start} of {self.total} x {seeds}; a line every {every} with the means over "
+                        "seeds and those episodes of reward, rate (bit/s/Hz) and final distance (m)")
         return self
 
-    def update(self, episode: int, reward: float, sps: float) -> None:
-        if self.enabled:
+    def update(self, episode: int, rows: Sequence[Mapping[str, Any]], sps: float) -> None:
+        if self.mode == "bar":
+            reward = float(np.mean([r["episode_reward"] for r in rows]))
             self._p.update(self._task, completed=episode, reward=reward, sps=sps)
+        elif self.mode == "lines":
+            self._window.extend(rows)
+            if episode % self.every and episode != self.total and episode != self.done + 1:
+                return
+            elapsed = time.perf_counter() - self._t0
+            eta = elapsed / (episode - self.done) * (self.total - episode)
+            mean = {k: float(np.mean([r[k] for r in self._window]))
+                    for k in ("episode_reward", "mean_rate", "final_distance")}
+            self._window = []
+            self._print(f"{self.label} episode {episode}/{self.total}  reward {mean['episode_reward']:.1f}  "
+                        f"rate {mean['mean_rate']:.3f}  distance {mean['final_distance']:.1f} m  "
+                        f"elapsed {_clock(elapsed)}  ETA {_clock(eta)}")
 
     def __exit__(self, *exc: object) -> None:
-        if self.enabled:
+        if self.mode == "bar":
             self._p.stop()
 
 
