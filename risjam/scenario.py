@@ -17,7 +17,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from risjam.errors import RisjamError
+from risjam.errors import RisjamError, did_you_mean
 
 _VEC_KEYS = ("q_bs", "q_jammer", "q_ris", "q_start", "q_goal")
 
@@ -276,7 +276,8 @@ def _normalise_overrides(overrides: Mapping[str, Any] | Iterable[str] | None) ->
             out["n_x"], out["n_y"] = 5, n // 5
             continue
         if key not in FIELD_TYPES:
-            raise RisjamError(f"unknown scenario key {key!r}; known keys: {', '.join(sorted(FIELD_TYPES))}, N")
+            raise RisjamError(f"unknown scenario key {key!r}{did_you_mean(key, [*FIELD_TYPES, 'N'])}; "
+                              f"known keys: {', '.join(sorted(FIELD_TYPES))}, N")
         out[key] = _parse_value(key, value)
     return out
 

@@ -23,7 +23,7 @@ from typing import Any, Mapping, Sequence
 import torch
 
 from risjam.agents.replay import StackedReplay
-from risjam.errors import RisjamError
+from risjam.errors import RisjamError, did_you_mean
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,8 @@ class TD3Config:
         kw: dict[str, Any] = {}
         for key, raw in overrides.items():
             if key not in known:
-                raise RisjamError(f"unknown hyperparameter {key!r} for {cls.__name__}; known: {sorted(known)}")
+                raise RisjamError(f"unknown hyperparameter {key!r} for {cls.__name__}{did_you_mean(key, known)}; "
+                                  f"known: {', '.join(sorted(known))}")
             kw[key] = _parse(key, raw, getattr(base, key))
         return base.replace(**kw)
 

@@ -86,7 +86,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from risjam.errors import RisjamError
+from risjam.errors import RisjamError, did_you_mean
 from risjam.scenario import Scenario
 from risjam.sim import channels as ch
 from risjam.sim import mobility
@@ -133,7 +133,7 @@ def planner_config(overrides: Mapping[str, Any] | None = None, base: PlannerConf
     values: dict[str, Any] = {}
     for key, raw in (overrides or {}).items():
         if key not in kinds:
-            raise RisjamError(f"unknown planner setting {key!r}; known: {', '.join(kinds)}")
+            raise RisjamError(f"unknown planner setting {key!r}{did_you_mean(key, kinds)}; known: {', '.join(kinds)}")
         kind = kinds[key]
         try:
             if kind is tuple:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
 
-from risjam.errors import RisjamError
+from risjam.errors import RisjamError, did_you_mean
 
 DURATIONS_S: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
 
@@ -43,8 +43,14 @@ PROFILES: dict[str, Profile] = {
 }
 
 
+#: The profile of every command that trains when none is named: seconds, so trying a command never starts hours of
+#: work by surprise; a real run names its profile.
+DEFAULT_PROFILE = "smoke"
+
+
 def get_profile(name: str) -> Profile:
     try:
         return PROFILES[name]
     except KeyError:
-        raise RisjamError(f"unknown profile {name!r}; choose one of {sorted(PROFILES)}") from None
+        raise RisjamError(f"unknown profile {name!r}{did_you_mean(name, PROFILES)}; "
+                          f"choose one of {', '.join(PROFILES)}") from None

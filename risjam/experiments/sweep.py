@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from risjam.atomic import atomic_write_text
-from risjam.errors import RisjamError
+from risjam.errors import RisjamError, did_you_mean
 from risjam.experiments.profiles import Profile
 from risjam.schema import TEST_EPISODES, read_sweep, read_table, sweep_table, write_table
 
@@ -47,7 +47,9 @@ def _kind(key: str) -> str:
         return "scenario"
     if key in {f.name for f in fields(TD3Config)}:
         return "hp"
-    raise RisjamError(f"unknown sweep key {key!r}: not a scenario key or a TD3 hyperparameter")
+    known = [*FIELD_TYPES, "N", *(f.name for f in fields(TD3Config))]
+    raise RisjamError(f"unknown sweep key {key!r}: not a scenario key or a TD3 hyperparameter"
+                      f"{did_you_mean(key, known)}")
 
 
 def parse_axes(items: Iterable[str] | None, option: str) -> dict[str, list[str]]:
