@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import functools
+import math
+import shlex
 import sys
 from pathlib import Path
-from typing import Callable, List, Optional
+from typing import Annotated, Callable, List, Optional, TypeVar
 
 import typer
 
 from risjam.atomic import ensure_writable_dir
-from risjam.errors import RisjamError
+from risjam.errors import RisjamError, did_you_mean
+from risjam.experiments.profiles import DEFAULT_PROFILE
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="RIS-assisted anti-jamming UAV path planning with DDPG/TD3: train, test, baselines, figures.")
@@ -19,6 +22,26 @@ app.add_typer(scenario_app, name="scenario")
 
 SET_HELP = "Scenario override key=value (repeatable), e.g. --set p_jam_dbm=20 --set zeta=0.5."
 HP_HELP = "Hyperparameter override key=value (repeatable), e.g. --hp critic_lr=1e-4."
+PROFILE_HELP = f"Schedule: smoke (seconds), quick (minutes) or paper (the paper's, hours). Default: {DEFAULT_PROFILE}."
+
+# Options shared by several commands, defined once (the defaults sit in each signature).
+SetOpt = Annotated[Optional[List[str]], typer.Option("--set", help=SET_HELP)]
+HpOpt = Annotated[Optional[List[str]], typer.Option("--hp", help=HP_HELP)]
+ProfileOpt = Annotated[str, typer.Option("--profile", help=PROFILE_HELP, show_default=False)]
+EpisodesOpt = Annotated[Optional[int], typer.Option("--episodes", help="Training episodes per seed "
+                                                                        "(default: the profile's).")]
+SeedsOpt = Annotated[Optional[str], typer.Option("--seeds", help="Comma-separated seeds, e.g. 0,1,2, trained side by "
+                                                                 "side as one ensemble (default: the profile's).")]
+RunsOutOpt = Annotated[Path, typer.Option("--out", help="Parent directory of the run directory <algo>-N<n>.")]
+ResumeOpt = Annotated[bool, typer.Option("--resume", help="Continue an interrupted run from its last checkpoint "
+                                                          "(a complete run is left as it is).")]
+ScenarioFileOpt = Annotated[Optional[Path], typer.Option("--scenario", help="A (partial) scenario TOML, applied over "
+                                                                            "the shipped defaults and before --set.")]
+ExecutorOpt = Annotated[str, typer.Option("--executor", help="local (a process pool) | ray (a Ray cluster).")]
+AddressOpt = Annotated[Optional[str], typer.Option("--address", help="Ray cluster address (or RAY_ADDRESS).")]
+WorkersOpt = Annotated[Optional[int], typer.Option("--workers", help="Local worker processes (default: cores).")]
+
+T = TypeVar("T")
 
 
 def user_errors(fn: Callable) -> Callable:
@@ -35,23 +58,66 @@ def user_errors(fn: Callable) -> Callable:
     return wrapper
 
 
+# ------------------------------------------------------------------------------------------------ parsing values
+def _values(text: str, option: str, parse: Callable[[str], T], noun: str) -> list[T]:
+    """The comma-separated values of ``option``; an empty item, or one ``parse`` rejects, is a RisjamError naming it."""
+    items = [s.strip() for s in text.split(",")]
+    if not text.strip() or any(not s for s in items):
+        raise RisjamError(f"{option} {text}: an empty item; expected comma-separated values, each {noun}")
+    out = []
+    for item in items:
+        try:
+            out.append(parse(item))
+        except ValueError:
+            raise RisjamError(f"{option} {text}: {item} is not {noun}") from None
+    return out
+
+
+def _finite(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(text)
+    return value
+
+
+def _positive(text: str) -> float:
+    value = _finite(text)
+    if value <= 0:
+        raise ValueError(text)
+    return value
+
+
+def _integer(text: str) -> int:
+    value = _finite(text)
+    if value != int(value):
+        raise ValueError(text)
+    return int(value)
+
+
+def _natural(text: str) -> int:
+    value = _integer(text)
+    if value < 0:
+        raise ValueError(text)
+    return value
+
+
+def _durations(text: str) -> list[float]:
+    return _values(text, "--durations", _positive, "a positive duration")
+
+
+def _positive_count(value: Optional[int], option: str, noun: str) -> None:
+    if value is not None and value <= 0:
+        raise RisjamError(f"{option} {value}: {value} is not a positive number of {noun}")
+
+
 def _seeds(text: Optional[str]) -> Optional[tuple[int, ...]]:
     if text is None:
         return None
-    try:
-        seeds = tuple(int(s) for s in text.split(",") if s.strip())
-    except ValueError:
-        raise RisjamError(f"--seeds expects comma-separated integers, got {text!r}") from None
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise RisjamError(f"--seeds needs distinct integers, got {text!r}")
-    return seeds
-
-
-def _floats(text: str, what: str) -> list[float]:
-    try:
-        return [float(s) for s in text.split(",") if s.strip()]
-    except ValueError:
-        raise RisjamError(f"{what} expects comma-separated numbers, got {text!r}") from None
+    seeds = _values(text, "--seeds", _natural, "a seed (an integer >= 0)")
+    twice = next((s for i, s in enumerate(seeds) if s in seeds[:i]), None)
+    if twice is not None:
+        raise RisjamError(f"--seeds {text}: {twice} is given twice")
+    return tuple(seeds)
 
 
 def _kv(items: Optional[List[str]], what: str) -> dict[str, str]:
@@ -77,20 +143,41 @@ def _profile(name: str, episodes: Optional[int], seeds: Optional[str]):
     from risjam.experiments.profiles import get_profile
 
     profile = get_profile(name)
+    _positive_count(episodes, "--episodes", "episodes")
     if episodes is not None:
-        if episodes <= 0:
-            raise RisjamError(f"--episodes must be positive, got {episodes}")
         profile = profile.replace(episodes=episodes)
     parsed = _seeds(seeds)
     return profile.replace(seeds=parsed) if parsed else profile
 
 
+def _resume_command(ctx: typer.Context) -> str:
+    """The command line that continues the current run: the options given on the command line, then --resume."""
+    names, c = [], ctx
+    while c.parent is not None:
+        names.insert(0, c.info_name)
+        c = c.parent
+    words = ["risjam", *names]
+    for param in ctx.command.params:
+        source = ctx.get_parameter_source(param.name)
+        if source is None or source.name != "COMMANDLINE" or param.name == "resume":
+            continue
+        value = ctx.params[param.name]
+        if param.param_type_name == "argument":
+            words.append(str(value))
+        elif getattr(param, "is_flag", False):
+            words.append(param.opts[0] if value else param.secondary_opts[0])
+        else:
+            for v in value if param.multiple else [value]:
+                words += [param.opts[0], str(v)]
+    return shlex.join([*words, "--resume"])
+
+
 @scenario_app.command("show")
 @user_errors
 def scenario_show(
-    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
-    n: Optional[int] = typer.Option(None, "--N", help="RIS elements (5 x N/5 URA)."),
-    scenario_file: Optional[Path] = typer.Option(None, "--scenario", help="A (partial) scenario TOML."),
+    set_: SetOpt = None,
+    n: Annotated[Optional[int], typer.Option("--N", help="RIS elements (5 x N/5 URA).")] = None,
+    scenario_file: ScenarioFileOpt = None,
 ) -> None:
     """Print the resolved scenario: every key with its value, and the derived linear quantities."""
     from risjam.scenario import as_table
@@ -99,32 +186,49 @@ def scenario_show(
         typer.echo(f"{key:28s}  {value}")
 
 
-def _train(algo: str, n: int, profile: str, episodes, seeds, out: Path, set_, hp, resume: bool, scenario_file) -> None:
-    from risjam.experiments.train import train
+def _train(ctx: typer.Context, algo: str, n: int, profile: str, episodes, seeds, out: Path, set_, hp, resume: bool,
+           scenario_file) -> None:
+    from risjam.experiments.train import TrainingInterrupted, stop_on_signals, train
 
-    run = train(algo, _scenario(set_, n, scenario_file), _profile(profile, episodes, seeds), out,
-                hp_overrides=_kv(hp, "--hp"), resume=resume, progress=sys.stderr.isatty())
+    sc, prof, hps = _scenario(set_, n, scenario_file), _profile(profile, episodes, seeds), _kv(hp, "--hp")
+    try:
+        with stop_on_signals() as stop:
+            run = train(algo, sc, prof, out, hp_overrides=hps, resume=resume,
+                        progress="bar" if sys.stdout.isatty() else "lines", stop=stop)
+    except TrainingInterrupted as exc:
+        last = f"episode {exc.checkpoint}" if exc.checkpoint else "none yet (resuming starts at episode 1)"
+        typer.echo(f"risjam: interrupted at episode {exc.episode} of {exc.total}; last checkpoint: {last}; "
+                   f"continue with `{_resume_command(ctx)}`", err=True)
+        raise typer.Exit(exc.exit_code) from None
+    except KeyboardInterrupt:  # before the loop (imports, setup): no episode ran in this process
+        typer.echo(f"risjam: interrupted before the first episode; run `{_resume_command(ctx)}` to start or continue",
+                   err=True)
+        raise typer.Exit(130) from None
     typer.echo(f"run complete: {run}")
 
 
 @app.command("train")
 @user_errors
 def train_cmd(
-    algo: str = typer.Option("td3", "--algo", help="td3 | ddpg"),
-    n: int = typer.Option(20, "--N", help="RIS elements N (5 x N/5 URA; the paper uses 20 and 40)."),
-    profile: str = typer.Option("quick", "--profile", help="smoke | quick | paper"),
-    episodes: Optional[int] = typer.Option(None, "--episodes", help="Override the profile's episodes per seed."),
-    seeds: Optional[str] = typer.Option(None, "--seeds", help="Comma-separated seeds, trained as one ensemble."),
-    out: Path = typer.Option(Path("runs"), "--out", help="Parent directory of the run directory."),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
-    hp: Optional[List[str]] = typer.Option(None, "--hp", help=HP_HELP),
-    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run from its last checkpoint."),
-    scenario_file: Optional[Path] = typer.Option(None, "--scenario", help="A (partial) scenario TOML."),
+    ctx: typer.Context,
+    algo: Annotated[str, typer.Option("--algo", help="td3 | ddpg")] = "td3",
+    n: Annotated[int, typer.Option("--N", help="RIS elements N (5 x N/5 URA; the paper uses 20 and 40).")] = 20,
+    profile: ProfileOpt = DEFAULT_PROFILE,
+    episodes: EpisodesOpt = None,
+    seeds: SeedsOpt = None,
+    out: RunsOutOpt = Path("runs"),
+    set_: SetOpt = None,
+    hp: HpOpt = None,
+    resume: ResumeOpt = False,
+    scenario_file: ScenarioFileOpt = None,
 ) -> None:
-    """Train DDPG or TD3 (phases + accelerations) on the shared simulator; writes a run directory."""
+    """Train DDPG or TD3 (phases + accelerations) on the shared simulator; writes a run directory.
+
+    Ctrl-C (or SIGTERM) stops after the current episode with a checkpoint and prints the command that resumes."""
     if algo not in ("td3", "ddpg"):
-        raise RisjamError(f"unknown --algo {algo!r}: choose td3 or ddpg (baselines: `risjam baseline`)")
-    _train(algo, n, profile, episodes, seeds, out, set_, hp, resume, scenario_file)
+        raise RisjamError(f"unknown --algo {algo!r}{did_you_mean(algo, ('td3', 'ddpg'))}: choose td3 or ddpg "
+                          "(baselines: `risjam baseline`)")
+    _train(ctx, algo, n, profile, episodes, seeds, out, set_, hp, resume, scenario_file)
 
 
 BASELINES = {"no-ris": "baseline1", "dinkelbach": "baseline2"}
@@ -133,60 +237,75 @@ BASELINES = {"no-ris": "baseline1", "dinkelbach": "baseline2"}
 @app.command("baseline")
 @user_errors
 def baseline_cmd(
-    kind: str = typer.Argument(..., help="no-ris (Baseline 1) | dinkelbach (Baseline 2) | planner (Baseline 3)"),
-    n: int = typer.Option(20, "--N", help="RIS elements for Baselines 2, 3 (ignored by no-ris)."),
-    profile: str = typer.Option("quick", "--profile", help="smoke | quick | paper"),
-    episodes: Optional[int] = typer.Option(None, "--episodes"),
-    seeds: Optional[str] = typer.Option(None, "--seeds"),
-    out: Path = typer.Option(Path("runs"), "--out"),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
-    hp: Optional[List[str]] = typer.Option(None, "--hp", help=HP_HELP),
-    resume: bool = typer.Option(False, "--resume"),
-    scenario_file: Optional[Path] = typer.Option(None, "--scenario"),
-    durations: Optional[str] = typer.Option(None, "--durations",
-                                            help="planner: mission durations T, s (default: the profile's)."),
+    ctx: typer.Context,
+    kind: Annotated[str, typer.Argument(help="no-ris (Baseline 1) | dinkelbach (Baseline 2) | planner (Baseline 3)")],
+    n: Annotated[int, typer.Option("--N", help="RIS elements for Baselines 2, 3 (ignored by no-ris).")] = 20,
+    profile: ProfileOpt = DEFAULT_PROFILE,
+    episodes: Annotated[Optional[int], typer.Option("--episodes", help="Training episodes per seed (default: the "
+                                                    "profile's); planner: test episodes per T.")] = None,
+    seeds: Annotated[Optional[str], typer.Option("--seeds", help="Comma-separated seeds, e.g. 0,1,2, trained side by "
+                                                 "side as one ensemble (default: the profile's; not the planner).")
+                     ] = None,
+    out: RunsOutOpt = Path("runs"),
+    set_: SetOpt = None,
+    hp: Annotated[Optional[List[str]], typer.Option("--hp", help=HP_HELP + " planner: its settings, e.g. "
+                                                    "--hp draws=8.")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue an interrupted training run from its last "
+                                         "checkpoint (the planner always reuses the plans it has).")] = False,
+    scenario_file: ScenarioFileOpt = None,
+    durations: Annotated[Optional[str], typer.Option("--durations", help="planner: mission durations T, s "
+                                                     "(default: the profile's).")] = None,
 ) -> None:
     """Train a baseline: TD3 on accelerations only, without RIS (no-ris) or with per-slot Dinkelbach phases; or plan
     the flight with the model known (planner: --hp sets planner settings, then the test protocol runs)."""
     if kind == "planner":
         from risjam.baselines.planner import planner_config, run
 
+        _positive_count(episodes, "--episodes", "test episodes")
         prof, sc = _profile(profile, None, None), _scenario(set_, n, scenario_file)
-        cfg, durations_s = planner_config(_kv(hp, "--hp")), _floats(durations, "--durations") if durations else None
+        cfg, durations_s = planner_config(_kv(hp, "--hp")), _durations(durations) if durations is not None else None
         ensure_writable_dir(out)
         run_dir = run(sc, out, durations_s or prof.durations_s, episodes or prof.test_episodes, cfg,
                       prof.trajectory_episodes, log=typer.echo)
         typer.echo(f"run complete: {run_dir}")
         return
     if kind not in BASELINES:
-        raise RisjamError(f"unknown baseline {kind!r}: choose one of {', '.join(BASELINES)}, planner")
-    _train(BASELINES[kind], n, profile, episodes, seeds, out, set_, hp, resume, scenario_file)
+        raise RisjamError(f"unknown baseline {kind!r}{did_you_mean(kind, [*BASELINES, 'planner'])}: choose one of "
+                          f"{', '.join(BASELINES)}, planner")
+    _train(ctx, BASELINES[kind], n, profile, episodes, seeds, out, set_, hp, resume, scenario_file)
 
 
 @app.command("test")
 @user_errors
 def test_cmd(
-    run: Path = typer.Option(..., "--run", help="A trained run directory."),
-    durations: str = typer.Option("5,10,15,20,25,30,35,40", "--durations", help="Mission durations T, s."),
-    episodes: int = typer.Option(500, "--episodes", help="Noise-free test episodes per duration."),
-    jammer: Optional[List[str]] = typer.Option(None, "--jammer", help="Jammer x,y (repeatable); default: trained."),
-    trajectories: int = typer.Option(3, "--trajectories", help="Episodes per (seed, T) whose trajectory is written."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Output directory (default RUN/test)."),
+    run: Annotated[Path, typer.Option("--run", help="A trained run directory.")],
+    durations: Annotated[str, typer.Option("--durations", help="Mission durations T, s.")] = "5,10,15,20,25,30,35,40",
+    episodes: Annotated[int, typer.Option("--episodes", help="Noise-free test episodes per duration.")] = 500,
+    jammer: Annotated[Optional[List[str]], typer.Option("--jammer", help="Jammer x,y in m (repeatable); default: "
+                                                        "the trained position.")] = None,
+    trajectories: Annotated[int, typer.Option("--trajectories", help="Episodes per (seed, T) whose trajectory is "
+                                              "written.")] = 3,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Output directory (default RUN/test).")] = None,
 ) -> None:
-    """The paper's test protocol: 500 noise-free episodes per T, one batched rollout; writes tidy CSV."""
-    from risjam.experiments.evaluate import evaluate
+    """The paper's test protocol: 500 noise-free episodes per T, one batched rollout; writes tidy CSV and prints a
+    per-T summary (mean rate, mean final distance, fraction that reached the goal)."""
+    from risjam.experiments.evaluate import evaluate, summary_text
 
     jammers = []
     for j in jammer or []:
-        xy = _floats(j, "--jammer")
+        xy = _values(j, "--jammer", _finite, "a number")
         if len(xy) != 2:
-            raise RisjamError(f"--jammer expects x,y, got {j!r}")
+            raise RisjamError(f"--jammer {j}: expected x,y (two numbers, m)")
         jammers.append((xy[0], xy[1]))
-    durations_s = _floats(durations, "--durations")
+    durations_s = _durations(durations)
+    _positive_count(episodes, "--episodes", "test episodes")
+    if trajectories < 0:
+        raise RisjamError(f"--trajectories {trajectories}: {trajectories} is not a number of episodes (>= 0)")
     if out is not None or run.is_dir():  # the default RUN/test only inside an existing run dir
         ensure_writable_dir(out or run / "test")
     paths = evaluate(run, durations_s, episodes, jammers or None, trajectories, out)
     typer.echo("wrote " + ", ".join(map(str, paths)))
+    typer.echo(summary_text(paths[0]))
 
 
 @app.command("plot")
@@ -210,8 +329,9 @@ def plot_cmd(
 @user_errors
 def reproduce_all_cmd(
     profile: str = typer.Option("smoke", "--profile", help="smoke | quick | paper"),
-    seeds: Optional[str] = typer.Option(None, "--seeds"),
-    episodes: Optional[int] = typer.Option(None, "--episodes"),
+    seeds: Optional[str] = typer.Option(None, "--seeds", help="Comma-separated seeds (default: the profile's)."),
+    episodes: Optional[int] = typer.Option(None, "--episodes", help="Training episodes per seed (default: the "
+                                           "profile's)."),
     out: Path = typer.Option(Path("results"), "--out", help="Results directory (runs/, CSVs, figures/)."),
     executor: str = typer.Option("local", "--executor", help="local | ray"),
     address: Optional[str] = typer.Option(None, "--address", help="Ray cluster address (or RAY_ADDRESS)."),
@@ -240,21 +360,22 @@ def reproduce_all_cmd(
 @app.command("sweep")
 @user_errors
 def sweep_cmd(
-    systems: str = typer.Option(..., "--systems", help="Systems, e.g. td3-N20,baseline1-N0."),
-    grid: Optional[List[str]] = typer.Option(None, "--grid", help="key=v1,v2,... (repeatable: product)."),
-    vary: Optional[List[str]] = typer.Option(None, "--vary",
-                                             help="key=v1,v2,... one key at a time around the defaults (repeatable)."),
-    out: Path = typer.Option(..., "--out", help="Sweep directory (runs/, sweep.csv)."),
-    profile: str = typer.Option("quick", "--profile", help="smoke | quick | paper"),
-    episodes: Optional[int] = typer.Option(None, "--episodes"),
-    seeds: Optional[str] = typer.Option(None, "--seeds"),
-    test_episodes: Optional[int] = typer.Option(None, "--test-episodes", help="Test episodes per (point, T)."),
-    durations: str = typer.Option("30", "--durations", help="Test mission durations T, s."),
-    executor: str = typer.Option("local", "--executor", help="local | ray"),
-    address: Optional[str] = typer.Option(None, "--address", help="Ray cluster address (or RAY_ADDRESS)."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (default: cores)."),
-    set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
-    hp: Optional[List[str]] = typer.Option(None, "--hp", help=HP_HELP),
+    systems: Annotated[str, typer.Option("--systems", help="Systems, e.g. td3-N20,baseline1-N0.")],
+    out: Annotated[Path, typer.Option("--out", help="Sweep directory (runs/, sweep.csv).")],
+    grid: Annotated[Optional[List[str]], typer.Option("--grid", help="key=v1,v2,... (repeatable: product).")] = None,
+    vary: Annotated[Optional[List[str]], typer.Option("--vary", help="key=v1,v2,... one key at a time around the "
+                                                      "defaults (repeatable).")] = None,
+    profile: ProfileOpt = DEFAULT_PROFILE,
+    episodes: EpisodesOpt = None,
+    seeds: SeedsOpt = None,
+    test_episodes: Annotated[Optional[int], typer.Option("--test-episodes", help="Test episodes per (point, T) "
+                                                         "(default: the profile's).")] = None,
+    durations: Annotated[str, typer.Option("--durations", help="Test mission durations T, s.")] = "30",
+    executor: ExecutorOpt = "local",
+    address: AddressOpt = None,
+    workers: WorkersOpt = None,
+    set_: SetOpt = None,
+    hp: HpOpt = None,
 ) -> None:
     """Grid sweep over scenario keys / hyperparameters x systems x seeds; resumable; writes OUT/sweep.csv."""
     from risjam.experiments.sweep import parse_axes, parse_systems, run_sweep_grid
@@ -264,11 +385,11 @@ def sweep_cmd(
     if not axes_grid and not axes_vary:
         raise RisjamError("sweep needs at least one --grid or --vary key=v1,v2,...")
     prof = _profile(profile, episodes, seeds)
+    _positive_count(test_episodes, "--test-episodes", "test episodes")
+    _positive_count(workers, "--workers", "workers")
     if test_episodes is not None:
-        if test_episodes <= 0:
-            raise RisjamError(f"--test-episodes must be positive, got {test_episodes}")
         prof = prof.replace(test_episodes=test_episodes)
-    durations_s = _floats(durations, "--durations")
+    durations_s = _durations(durations)
     overrides, hps = _kv(set_, "--set"), _kv(hp, "--hp")
     from risjam.scenario import load_scenario
 
@@ -281,29 +402,22 @@ def sweep_cmd(
 beyond_app = typer.Typer(no_args_is_help=True,
                          help="Beyond the paper: test-time experiments on trained runs, one CSV each (Figs 12-15).")
 app.add_typer(beyond_app, name="beyond")
-RESULTS_HELP = "A results directory (its complete runs/*) or one run directory."
-RUN_HELP = "A run directory (repeatable); replaces the runs of --results."
-BEYOND_OUT_HELP = "Directory for the CSV (default: --results)."
-
-
-def _ints(text: str, what: str) -> list[int]:
-    try:
-        values = [float(s) for s in text.split(",") if s.strip()]
-    except ValueError:
-        raise RisjamError(f"{what} expects comma-separated integers, got {text!r}") from None
-    if not values or any(v != int(v) for v in values):
-        raise RisjamError(f"{what} expects comma-separated integers, got {text!r}")
-    return [int(v) for v in values]
+ResultsOpt = Annotated[Path, typer.Option("--results", help="A results directory (its complete runs/*) or one run "
+                                                            "directory.")]
+RunOpt = Annotated[Optional[List[Path]], typer.Option("--run", help="A run directory (repeatable); replaces the runs "
+                                                                    "of --results.")]
+BeyondOutOpt = Annotated[Optional[Path], typer.Option("--out", help="Directory for the CSV (default: --results).")]
+BeyondEpisodesOpt = Annotated[int, typer.Option("--episodes", help="Test episodes per setting.")]
+DurationOpt = Annotated[float, typer.Option("--duration", help="Mission duration T, s.")]
 
 
 def _beyond(name: str, results: Path, runs: Optional[List[Path]], out: Optional[Path], episodes: int,
             duration: float, **kw) -> None:
     from risjam.experiments.beyond import EXPERIMENTS
 
-    if episodes <= 0:
-        raise RisjamError(f"--episodes must be positive, got {episodes}")
+    _positive_count(episodes, "--episodes", "test episodes")
     if not duration > 0:
-        raise RisjamError(f"--duration must be positive, got {duration}")
+        raise RisjamError(f"--duration {duration:g}: {duration:g} is not a positive duration")
     if not runs and not results.is_dir():
         raise RisjamError(f"--results {results}: no such directory")
     source = list(runs) if runs else results
@@ -315,40 +429,34 @@ def _beyond(name: str, results: Path, runs: Optional[List[Path]], out: Optional[
 @beyond_app.command("csi")
 @user_errors
 def beyond_csi_cmd(
-    nmse_db: str = typer.Option("-30,-25,-20,-15,-10,-5,0", "--nmse-db", help="CSI NMSE values eps^2, dB."),
-    delays: str = typer.Option(",".join(map(str, range(21))), "--delays", help="CSI delays k, slots (>= 0)."),
-    results: Path = typer.Option(Path("results"), "--results", help=RESULTS_HELP),
-    run: Optional[List[Path]] = typer.Option(None, "--run", help=RUN_HELP),
-    out: Optional[Path] = typer.Option(None, "--out", help=BEYOND_OUT_HELP),
-    episodes: int = typer.Option(500, "--episodes", help="Test episodes per setting."),
-    duration: float = typer.Option(30.0, "--duration", help="Mission duration T, s."),
+    nmse_db: Annotated[str, typer.Option("--nmse-db", help="CSI NMSE values eps^2, dB.")] = "-30,-25,-20,-15,-10,-5,0",
+    delays: Annotated[str, typer.Option("--delays", help="CSI delays k, slots (>= 0).")] = ",".join(map(str, range(21))),
+    results: ResultsOpt = Path("results"),
+    run: RunOpt = None,
+    out: BeyondOutOpt = None,
+    episodes: BeyondEpisodesOpt = 500,
+    duration: DurationOpt = 30.0,
 ) -> None:
     """Fig 12: Baseline 2 with estimated (NMSE) or outdated (k slots) CSI; writes beyond_csi.csv."""
-    import math
-
-    levels = _floats(nmse_db, "--nmse-db") if nmse_db.strip() else []
-    if not all(math.isfinite(x) for x in levels):
-        raise RisjamError(f"--nmse-db: NMSE values must be finite numbers of dB, got {nmse_db!r}")
-    ks = _ints(delays, "--delays") if delays.strip() else []
-    if any(k < 0 for k in ks):
-        raise RisjamError(f"--delays must be >= 0 slots, got {delays!r}")
+    levels = _values(nmse_db, "--nmse-db", _finite, "an NMSE in dB (a finite number)") if nmse_db.strip() else []
+    ks = _values(delays, "--delays", _natural, "a delay in slots (an integer >= 0)") if delays.strip() else []
     _beyond("csi", results, run, out, episodes, duration, nmse_db=levels, delays=ks)
 
 
 @beyond_app.command("phase-bits")
 @user_errors
 def beyond_phase_bits_cmd(
-    bits: str = typer.Option("0,1,2,3", "--bits", help="Phase resolutions b, bits (0 = continuous)."),
-    results: Path = typer.Option(Path("results"), "--results", help=RESULTS_HELP),
-    run: Optional[List[Path]] = typer.Option(None, "--run", help=RUN_HELP),
-    out: Optional[Path] = typer.Option(None, "--out", help=BEYOND_OUT_HELP),
-    episodes: int = typer.Option(500, "--episodes", help="Test episodes per setting."),
-    duration: float = typer.Option(30.0, "--duration", help="Mission duration T, s."),
+    bits: Annotated[str, typer.Option("--bits", help="Phase resolutions b, bits (0 = continuous).")] = "0,1,2,3",
+    results: ResultsOpt = Path("results"),
+    run: RunOpt = None,
+    out: BeyondOutOpt = None,
+    episodes: BeyondEpisodesOpt = 500,
+    duration: DurationOpt = 30.0,
 ) -> None:
     """Fig 13: every RIS system tested with b-bit phase shifters; writes beyond_phase_bits.csv."""
     from risjam.scenario import load_scenario
 
-    values = _ints(bits, "--bits")
+    values = _values(bits, "--bits", _natural, "a number of bits (an integer >= 0)")
     for b in values:
         load_scenario(phase_bits=b)  # one-line error naming phase_bits before any rollout
     _beyond("phase-bits", results, run, out, episodes, duration, bits=values)
@@ -357,22 +465,23 @@ def beyond_phase_bits_cmd(
 @beyond_app.command("jammer-motion")
 @user_errors
 def beyond_jammer_motion_cmd(
-    motions: str = typer.Option("static,gauss_markov,patrol", "--motions", help="Jammer motion models."),
-    speed: Optional[float] = typer.Option(None, "--speed", help="jammer_speed_mps (default: the run's scenario)."),
-    memory: Optional[float] = typer.Option(None, "--memory", help="jammer_memory alpha per second, [0, 1]."),
-    radius: Optional[float] = typer.Option(None, "--radius", help="jammer_patrol_radius_m."),
-    results: Path = typer.Option(Path("results"), "--results", help=RESULTS_HELP),
-    run: Optional[List[Path]] = typer.Option(None, "--run", help=RUN_HELP),
-    out: Optional[Path] = typer.Option(None, "--out", help=BEYOND_OUT_HELP),
-    episodes: int = typer.Option(500, "--episodes", help="Test episodes per setting."),
-    duration: float = typer.Option(30.0, "--duration", help="Mission duration T, s."),
+    motions: Annotated[str, typer.Option("--motions", help="Jammer motion models: static, gauss_markov, patrol.")
+                       ] = "static,gauss_markov,patrol",
+    speed: Annotated[Optional[float], typer.Option("--speed", help="jammer_speed_mps (default: the run's "
+                                                   "scenario).")] = None,
+    memory: Annotated[Optional[float], typer.Option("--memory", help="jammer_memory alpha per second, [0, 1].")
+                      ] = None,
+    radius: Annotated[Optional[float], typer.Option("--radius", help="jammer_patrol_radius_m.")] = None,
+    results: ResultsOpt = Path("results"),
+    run: RunOpt = None,
+    out: BeyondOutOpt = None,
+    episodes: BeyondEpisodesOpt = 500,
+    duration: DurationOpt = 30.0,
 ) -> None:
     """Fig 14: every system against a moving jammer; writes beyond_jammer_motion.csv."""
     from risjam.scenario import load_scenario
 
-    names = [m.strip() for m in motions.split(",") if m.strip()]
-    if not names:
-        raise RisjamError(f"--motions expects comma-separated motion models, got {motions!r}")
+    names = _values(motions, "--motions", str, "a motion model")
     params = {k: v for k, v in (("jammer_speed_mps", speed), ("jammer_memory", memory),
                                 ("jammer_patrol_radius_m", radius)) if v is not None}
     for m in names:
@@ -381,31 +490,31 @@ def beyond_jammer_motion_cmd(
             patrol_radius_m=radius)
 
 
+def _shape(text: str) -> tuple[int, int]:
+    nx, ny = (int(p) for p in text.lower().split("x"))
+    return nx, ny
+
+
 @beyond_app.command("ris-size")
 @user_errors
 def beyond_ris_size_cmd(
-    shapes: str = typer.Option("5x4,5x8,10x10,10x20", "--shapes", help="RIS shapes N_x x N_y, comma-separated."),
-    references: str = typer.Option("straight,straight-cophase,straight-dinkelbach", "--references",
-                                   help="Reference systems along the straight flight."),
-    results: Path = typer.Option(Path("results"), "--results", help=RESULTS_HELP),
-    run: Optional[List[Path]] = typer.Option(None, "--run", help=RUN_HELP),
-    out: Optional[Path] = typer.Option(None, "--out", help=BEYOND_OUT_HELP),
-    episodes: int = typer.Option(500, "--episodes", help="Test episodes per setting."),
-    duration: float = typer.Option(30.0, "--duration", help="Mission duration T, s."),
+    shapes: Annotated[str, typer.Option("--shapes", help="RIS shapes N_x x N_y, comma-separated.")
+                      ] = "5x4,5x8,10x10,10x20",
+    references: Annotated[str, typer.Option("--references", help="Reference systems along the straight flight.")
+                          ] = "straight,straight-cophase,straight-dinkelbach",
+    results: ResultsOpt = Path("results"),
+    run: RunOpt = None,
+    out: BeyondOutOpt = None,
+    episodes: BeyondEpisodesOpt = 500,
+    duration: DurationOpt = 30.0,
 ) -> None:
     """Fig 15: the RIS size N along fixed flights (references, Baseline 2 replayed); writes beyond_ris_size.csv."""
     from risjam.scenario import load_scenario
 
-    parsed = []
-    for item in (s.strip() for s in shapes.split(",")):
-        parts = item.lower().split("x")
-        try:
-            nx, ny = (int(p) for p in parts)
-        except ValueError:
-            raise RisjamError(f"--shapes expects N_x x N_y pairs like 5x4,10x10, got {item!r}") from None
+    parsed = _values(shapes, "--shapes", _shape, "a shape N_x x N_y like 5x4")
+    for nx, ny in parsed:
         load_scenario(n_x=nx, n_y=ny)  # one-line error naming n_x / n_y
-        parsed.append((nx, ny))
-    refs = [r.strip() for r in references.split(",") if r.strip()]
+    refs = _values(references, "--references", str, "a reference system") if references.strip() else []
     _beyond("ris-size", results, run, out, episodes, duration, shapes=parsed, references=refs)
 
 

@@ -116,3 +116,29 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
             "trajectory_episodes": trajectory_episodes, "run": str(run_dir), **provenance()}
     atomic_write_text(out / "test_config.json", json.dumps(meta, indent=2))
     return ep_path, st_path
+
+
+def summary(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per (jammer position, T) over seeds and test episodes: mean rate, mean final distance, fraction reached."""
+    keys = ["jammer_x", "jammer_y", "duration_s"]
+    return (episodes.groupby(keys, sort=True)
+            .agg(mean_rate=("mean_rate", "mean"), final_distance=("final_distance", "mean"),
+                 reached=("reached", "mean"))
+            .reset_index())
+
+
+def summary_text(episodes_csv: str | Path) -> str:
+    """:func:`summary` of a test's ``episodes.csv`` as a short plain-text table (one block per jammer position)."""
+    from risjam.schema import read_table
+
+    eps = read_table(Path(episodes_csv), TEST_EPISODES)
+    table = summary(eps)
+    algo, n = eps.algo.iloc[0], int(eps.n_elements.iloc[0])
+    n_seeds, n_eps = eps.seed.nunique(), eps.episode.nunique()
+    lines = [f"{algo} N={n}: means over {n_seeds} seed{'s' if n_seeds > 1 else ''} x {n_eps} test episodes per T"]
+    for (jx, jy), block in table.groupby(["jammer_x", "jammer_y"], sort=True):
+        lines += [f"jammer at ({jx:g}, {jy:g}) m", f"{'T (s)':>7}  {'rate (bit/s/Hz)':>15}  {'final distance (m)':>18}"
+                  f"  {'reached':>7}"]
+        lines += [f"{r.duration_s:>7g}  {r.mean_rate:>15.3f}  {r.final_distance:>18.1f}  {r.reached:>7.0%}"
+                  for r in block.itertuples()]
+    return "\n".join(lines)
