@@ -351,6 +351,20 @@ def test_stop_on_signals_first_asks_second_interrupts_then_restores():
     assert signal.getsignal(signal.SIGTERM) is before
 
 
+def test_stop_on_signals_leaves_an_ignored_signal_ignored():
+    import os
+    import signal
+
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with tr.stop_on_signals() as stop:
+            os.kill(os.getpid(), signal.SIGINT)
+            assert stop.signum is None
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 @pytest.mark.parametrize("total, every", [(1, 1), (3, 1), (50, 1), (51, 2), (100, 2), (101, 5), (150, 5), (250, 5),
                                           (251, 10), (3000, 100), (100000, 2000)])
 def test_progress_every(total, every):

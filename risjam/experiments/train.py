@@ -80,7 +80,8 @@ class StopRequest:
 @contextlib.contextmanager
 def stop_on_signals(stream: TextIO | None = None) -> Iterator[StopRequest]:
     """While active, the first SIGINT or SIGTERM asks :func:`train` to stop after the current episode, checkpointed;
-    a second one stops at once (KeyboardInterrupt).  Outside the main thread (no handlers possible) it does nothing."""
+    a second one stops at once (KeyboardInterrupt).  A signal the process was started ignoring (``cmd &`` in a
+    script ignores SIGINT) stays ignored; outside the main thread (no handlers possible) it does nothing."""
     stop = StopRequest()
     if threading.current_thread() is not threading.main_thread():
         yield stop
@@ -95,7 +96,8 @@ def stop_on_signals(stream: TextIO | None = None) -> Iterator[StopRequest]:
                   "(send it again to stop now)\n")
         out.flush()
 
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)
+           if signal.getsignal(s) is not signal.SIG_IGN}
     try:
         yield stop
     finally:
