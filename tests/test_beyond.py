@@ -218,11 +218,11 @@ GOLDEN_DIGESTS = {(): "131507f2162bb809", (("ris_fading", "slot"), ("N", 40)): "
 
 @pytest.mark.parametrize("overrides", list(GOLDEN_DIGESTS))
 def test_static_jammer_reproduces_the_simulator_bit_for_bit(overrides):
-    sc = load_scenario(dict(overrides))
+    sc = load_scenario({"zeta": 1.0, **dict(overrides)})  # the digests were recorded at zeta = 1 (it enters the reward)
     assert _digest(sc) == GOLDEN_DIGESTS[overrides]
     params = dict(jammer_speed_mps=9.0, jammer_memory=0.1, jammer_patrol_radius_m=3.0)  # ignored when static
     assert _digest(sc.replace(jammer_motion="static", **params)) == GOLDEN_DIGESTS[overrides]
-    record = {k: v for k, v in sc.to_dict().items() if not k.startswith("jammer_")}
+    record = {k: v for k, v in sc.to_dict().items() if not k.startswith("jammer_")}  # (zeta = 1 recorded)
     assert _digest(scenario_from_record(record)) == GOLDEN_DIGESTS[overrides]  # a run recorded before the keys
     assert {k: LEGACY_VALUES[k] for k in sc.to_dict() if k.startswith("jammer_")} == {
         k: v for k, v in load_scenario().to_dict().items() if k.startswith("jammer_")}
