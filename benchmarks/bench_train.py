@@ -11,6 +11,7 @@ first updates) are excluded for everyone.  SB3 has one learning rate for actor a
 depend on it).  Contenders:
 
 * ours        : risjam TD3 through its own BatchSim loop, S = 1 (the "our training" number)
+  (ours, ours-ensK: RISJAM_BENCH_DENORMALS=1 measures them without the denormal flush that training sets)
 * ours-gym    : risjam TD3 agent driven through gymnasium.make("risjam/RisUav-v0") (B = 1 view of the same sim)
 * ours-ensK   : K seeds as one stacked ensemble through BatchSim (B = K), e.g. ours-ens5 (the paper profile's 5 seeds)
                 and ours-ens8: total env steps/s over all seeds, on the one core
@@ -46,6 +47,7 @@ def _worker(kind: str, steps: int, warmup: int, n: int) -> dict:
     total = stop
 
     if kind == "ours" or kind.startswith("ours-ens"):
+        torch.set_flush_denormal(not os.environ.get("RISJAM_BENCH_DENORMALS"))  # as risjam.experiments.train does
         from risjam.agents.td3 import TD3Config, TD3Ensemble
         from risjam.experiments.train import LoopState, run_episode
         from risjam.sim.batch import BatchSim

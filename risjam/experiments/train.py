@@ -306,6 +306,9 @@ def train(
     ensure_writable_dir(out_dir)
 
     torch.set_num_threads(1)  # small MLPs are overhead-bound: one thread per process is fastest (and deterministic)
+    # Adam's second moments of rarely-excited weights fall into the float32 denormals, where x86 arithmetic is ~20x
+    # slower: unflushed, the critics' Adam step took a third of a 5-seed training step (benchmarks/bench_train.py)
+    torch.set_flush_denormal(True)
     sim = make_sim(algo, sc)
     agent = TD3Ensemble(sim.obs_dim, sim.action_dim, cfg, profile.seeds)
     config = _config_dict(algo, sc, profile, cfg, sim.obs_dim, sim.action_dim)
