@@ -402,3 +402,24 @@ def test_progress_lines_mode_of_train(tmp_path, capsys):
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith("td3-N4: starting of 2 x 1 seed;") and out[1].startswith("td3-N4 episode 1/2  reward")
     assert out[2].startswith("td3-N4 episode 2/2") and len(out) == 3
+
+
+def test_training_restores_the_callers_denormal_mode(tmp_path):
+    """Training flushes denormals (a speed measure) but leaves the process's floating-point mode as it found it."""
+    import torch
+
+    from risjam.experiments.train import flushed_denormals
+
+    def flushing() -> bool:
+        return torch.tensor([1e-40], dtype=torch.float32).mul_(1.0).item() == 0.0
+
+    assert not flushing()
+    with flushed_denormals():
+        assert flushing()
+        with flushed_denormals():
+            assert flushing()
+        assert flushing()  # the nested block restores the outer (flushing) mode
+    assert not flushing()
+    tr.train("td3", load_scenario(n_x=2, n_y=2, horizon_s=1.0), get_profile("smoke").replace(episodes=1, warmup_steps=5),
+          tmp_path, progress=False)
+    assert not flushing()

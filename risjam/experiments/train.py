@@ -270,6 +270,22 @@ def _save_policy(run_dir: Path, agent: TD3Ensemble, algo: str, n: int) -> None:
     atomic_write_bytes(run_dir / "policy.pt", buf.getvalue())
 
 
+@contextlib.contextmanager
+def flushed_denormals() -> Iterator[None]:
+    """Flush denormals to zero inside the block, restoring the caller's mode after (it is global CPU state).
+
+    Adam's second moments of rarely excited weights sink into the float32 denormals, where x86 arithmetic is ~20x
+    slower: unflushed, the critics' Adam step took a third of a 5-seed training step late in a run
+    (``benchmarks/bench_train.py`` measures with and without).
+    """
+    was = torch.tensor([1e-40], dtype=torch.float32).mul_(1.0).item() == 0.0
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(was)
+
+
 def train(
     algo: str,
     scenario,
@@ -306,9 +322,6 @@ def train(
     ensure_writable_dir(out_dir)
 
     torch.set_num_threads(1)  # small MLPs are overhead-bound: one thread per process is fastest (and deterministic)
-    # Adam's second moments of rarely-excited weights fall into the float32 denormals, where x86 arithmetic is ~20x
-    # slower: unflushed, the critics' Adam step took a third of a 5-seed training step (benchmarks/bench_train.py)
-    torch.set_flush_denormal(True)
     sim = make_sim(algo, sc)
     agent = TD3Ensemble(sim.obs_dim, sim.action_dim, cfg, profile.seeds)
     config = _config_dict(algo, sc, profile, cfg, sim.obs_dim, sim.action_dim)
@@ -320,7 +333,7 @@ def train(
     checkpointed = state.episode  # episode of the checkpoint on disk (0: none)
     mode = {True: "bar", False: "off"}.get(progress, progress)  # type: ignore[call-overload]
     try:
-        with torch.no_grad(), _Progress(mode, run_dir.name, state.episode, total, agent.S) as bar:
+        with torch.no_grad(), flushed_denormals(), _Progress(mode, run_dir.name, state.episode, total, agent.S) as bar:
             while state.episode < total:
                 t0 = time.perf_counter()
                 episode = state.episode + 1
