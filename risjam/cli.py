@@ -259,14 +259,15 @@ def baseline_cmd(
     """Train a baseline: TD3 on accelerations only, without RIS (no-ris) or with per-slot Dinkelbach phases; or plan
     the flight with the model known (planner: --hp sets planner settings, then the test protocol runs)."""
     if kind == "planner":
-        from risjam.baselines.planner import planner_config, run
+        from risjam.baselines.planner import planner_config
+        from risjam.experiments.systems_run import planner_run
 
         _positive_count(episodes, "--episodes", "test episodes")
         prof, sc = _profile(profile, None, None), _scenario(set_, n, scenario_file)
         cfg, durations_s = planner_config(_kv(hp, "--hp")), _durations(durations) if durations is not None else None
         ensure_writable_dir(out)
-        run_dir = run(sc, out, durations_s or prof.durations_s, episodes or prof.test_episodes, cfg,
-                      prof.trajectory_episodes, log=typer.echo)
+        run_dir = planner_run(sc, out, durations_s or prof.durations_s, episodes or prof.test_episodes, cfg,
+                              prof.trajectory_episodes, log=typer.echo)
         typer.echo(f"run complete: {run_dir}")
         return
     if kind not in BASELINES:
@@ -351,22 +352,21 @@ def reproduce_all_cmd(
     workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes (default: cores)."),
     set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
     systems: Optional[str] = typer.Option(None, "--systems",
-                                          help="Subset, e.g. td3-N20,baseline1-N0 (default: all six)."),
+                                          help="Subset, e.g. td3-N20,baseline1-N0 (default: all)."),
 ) -> None:
-    """Train the six systems of Fig 4, test them, plot Figs 4-11; skips completed work (re-run = resume).
+    """Train the six systems of Fig 4 and TD3 N=20 at 1-bit phases, plan Baseline 3, fly the references, test them
+    all, run the beyond-the-paper experiments, plot Figs 4-15; skips completed work (re-run = resume).
 
     A run made with another profile than --profile is an error; an existing test of a run is never replaced (a
     test with other settings goes into its own test-<settings>/ directory)."""
-    from risjam.experiments.reproduce import SYSTEMS, reproduce_all, run_name
+    from risjam.experiments.reproduce import SYSTEMS, reproduce_all, system_by_name
 
     chosen = SYSTEMS
     if systems:
-        names = {run_name(a, n): (a, n) for a, n in SYSTEMS}
         wanted = [s.strip() for s in systems.split(",") if s.strip()]
-        unknown = [w for w in wanted if w not in names]
-        if unknown:
-            raise RisjamError(f"unknown --systems {unknown}; choose from {', '.join(names)}")
-        chosen = tuple(names[w] for w in wanted)
+        if not wanted:
+            raise RisjamError(f"--systems {systems!r}: no system named")
+        chosen = tuple(system_by_name(w) for w in wanted)
     prof, overrides = _profile(profile, episodes, seeds), _kv(set_, "--set")
     ensure_writable_dir(out)
     reproduce_all(prof, out, executor=executor, address=address, max_workers=workers, scenario_overrides=overrides,

@@ -9,6 +9,12 @@ robustness rows of other positions (Fig 11), so that a groupby over ``df[df.nomi
 Files written before the column existed still load: :func:`read_table` derives it from ``jammer_x``/``jammer_y`` and
 the scenario's jammer, found in ``landmarks.csv`` beside the file (a gathered results directory) or in the run's
 ``config.json`` one level up (``<run>/test*/episodes.csv``).
+
+The ``algo`` column names the *system* (:func:`system_name`): the algorithm (td3, ddpg, baseline1, baseline2,
+baseline3, the references), with ``-b<b>`` appended for a system trained (or run) with b-bit RIS phases (scenario key
+``phase_bits`` = b > 0), e.g. ``td3-b1`` for reproduce-all's ``td3-N20-b1``; so a system trained with quantised
+phases has its own rows beside the continuous one, and ``(algo, n_elements)`` stays the system key of every table.
+The beyond-the-paper tables use the same names (``beyond_phase_bits`` also keeps ``trained_phase_bits``).
 """
 
 from __future__ import annotations
@@ -25,6 +31,11 @@ from risjam.atomic import atomic_write_text
 from risjam.errors import RisjamError
 
 
+def system_name(algo: str, phase_bits: int = 0) -> str:
+    """The ``algo`` column value of a system: ``algo``, or ``<algo>-b<phase_bits>`` when run with b-bit phases."""
+    return f"{algo}-b{int(phase_bits)}" if int(phase_bits) > 0 else str(algo)
+
+
 @dataclass(frozen=True)
 class Table:
     name: str
@@ -36,7 +47,7 @@ class Table:
 TRAIN = Table(
     "train",
     {
-        "algo": "string",  # td3 | ddpg | baseline1 | baseline2
+        "algo": "string",  # the system (system_name): td3 | ddpg | baseline1 | baseline2 | td3-b1 (1-bit phases)
         "n_elements": "int64",  # RIS elements N (0 for Baseline 1: no RIS)
         "seed": "int64",
         "episode": "int64",  # 1-based training episode

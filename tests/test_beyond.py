@@ -240,7 +240,7 @@ def test_jammer_keys_are_validated():
 def tiny(tmp_path_factory) -> Path:
     """A results directory with tiny td3 / baseline2 / baseline1 runs (N = 4, 20 slots) and the co-phased straight
     reference, and their test_episodes at T = 30 s."""
-    from risjam.baselines.references import reference_run
+    from risjam.experiments.systems_run import reference_run
     from risjam.experiments.evaluate import evaluate
     from risjam.experiments.profiles import get_profile
     from risjam.experiments.train import train

@@ -119,7 +119,7 @@ def test_a_nominal_column_that_is_not_boolean_is_a_user_error(tmp_path):
 
 
 def test_evaluate_marks_the_trained_jammer_nominal(tmp_path):
-    from risjam.baselines.references import reference_run
+    from risjam.experiments.systems_run import reference_run
     from risjam.experiments.evaluate import evaluate
     from risjam.scenario import load_scenario
 
@@ -249,7 +249,7 @@ def test_reproduce_all_refuses_a_run_made_with_another_profile(tmp_path):
 
 def test_reproduce_all_never_replaces_an_existing_test(tmp_path):
     """A user's own test of a run stays; the protocol's test goes into its own directory and is what gets gathered."""
-    from risjam.baselines.references import reference_run
+    from risjam.experiments.systems_run import reference_run
     from risjam.experiments.evaluate import evaluate
     from risjam.experiments.reproduce import reproduce_all
     from risjam.scenario import load_scenario
@@ -260,7 +260,7 @@ def test_reproduce_all_never_replaces_an_existing_test(tmp_path):
     mine = {p.name: p.read_bytes() for p in (run / "test").iterdir()}
     profile = get_profile("smoke")
     lines: list[str] = []
-    reproduce_all(profile, out, max_workers=1, echo=lines.append, systems=(("straight-cophase", 20),))
+    reproduce_all(profile, out, max_workers=1, echo=lines.append, systems=(("straight-cophase", 20),), beyond=False)
     assert {p.name: p.read_bytes() for p in (run / "test").iterdir()} == mine
     (named,) = [p for p in run.iterdir() if p.name.startswith("test-")]
     assert (named / "DONE").is_file()
@@ -268,7 +268,7 @@ def test_reproduce_all_never_replaces_an_existing_test(tmp_path):
     assert sorted(eps.duration_s.unique()) == list(profile.durations_s)
     assert (eps.groupby("duration_s").size() == profile.test_episodes).all()
     lines.clear()
-    reproduce_all(profile, out, max_workers=1, echo=lines.append, systems=(("straight-cophase", 20),))
+    reproduce_all(profile, out, max_workers=1, echo=lines.append, systems=(("straight-cophase", 20),), beyond=False)
     assert any("straight-cophase-N20 skipped" in ln for ln in lines), lines
     assert sorted(p.name for p in run.iterdir() if p.name.startswith("test")) == sorted(["test", named.name])
 

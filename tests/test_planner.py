@@ -19,6 +19,7 @@ import torch
 from typer.testing import CliRunner
 
 from risjam.baselines import planner as P
+from risjam.experiments import systems_run as R
 from risjam.baselines.systems import phase_solver_for
 from risjam.cli import app
 from risjam.scenario import load_scenario, scenario_for_test
@@ -77,7 +78,7 @@ def small_run(tmp_path_factory):
     """`run` on the small mission: plans T = 4 s, runs the test protocol (2 episodes), writes the run dir."""
     out = tmp_path_factory.mktemp("planner")
     sc = small_scenario()
-    run_dir = P.run(sc, out, [4.0], episodes=2, cfg=P.planner_config(SMALL_CFG), trajectory_episodes=1)
+    run_dir = R.planner_run(sc, out, [4.0], episodes=2, cfg=P.planner_config(SMALL_CFG), trajectory_episodes=1)
     return sc, run_dir
 
 
@@ -96,7 +97,7 @@ def test_run_directory_and_cached_plan(small_run, monkeypatch):
     config = json.loads((run_dir / "config.json").read_text())
     assert config["algo"] == "baseline3" and config["n_elements"] == 20 and "git_commit" in config
     assert config["planner"]["draws"] == 3 and config["scenario"]["q_ris"] == SMALL["q_ris"]
-    plan = P.Plan.load(run_dir / "plans" / "T4.npz")
+    plan = R.load_plan(run_dir / "plans" / "T4.npz")
     assert plan.accelerations.shape == (40, 3) and plan.history[plan.start].shape[1] == 3 and plan.seconds > 0
     # the test protocol flew it: every episode reaches q_F, all with the same (open-loop) path
     eps = pd.read_csv(run_dir / "test" / "episodes.csv")
@@ -105,7 +106,7 @@ def test_run_directory_and_cached_plan(small_run, monkeypatch):
     assert np.allclose(steps[["x", "y", "z"]].to_numpy(), plan.positions, atol=1e-5)
     # evaluation reuses the cache (no re-planning) and the policy flies one slot per call
     monkeypatch.setattr(P, "plan", lambda *a, **k: pytest.fail("re-planned although cached"))
-    policy = P.planned_policy(scenario_for_test(sc, 4.0), run_dir)
+    policy = R.flight_policy("baseline3", scenario_for_test(sc, 4.0), run_dir)
     first = policy.act(np.zeros((1, 5, 7), np.float32))
     assert first.shape == (1, 5, 3) and first.dtype == np.float32 and np.all(np.abs(first) <= 1)
     assert np.allclose(first[0, 0], plan.accelerations[0] / sc.a_max, atol=1e-7)
@@ -114,12 +115,12 @@ def test_run_directory_and_cached_plan(small_run, monkeypatch):
 
 def test_planned_flight_replays_exactly_and_satisfies_the_constraints(small_run):
     sc, run_dir = small_run
-    plan = P.Plan.load(run_dir / "plans" / "T4.npz")
+    plan = R.load_plan(run_dir / "plans" / "T4.npz")
     cfg = P.planner_config(SMALL_CFG)
     keys = [(cfg.seed, e) for e in range(1, cfg.draws + 1)]  # the planning keys: training-style, not the test keys
     sim = BatchSim(sc, phase_solver=phase_solver_for("baseline3", sc))
     sim.reset(keys)
-    policy = P.planned_policy(scenario_for_test(sc, 4.0), run_dir)
+    policy = R.flight_policy("baseline3", scenario_for_test(sc, 4.0), run_dir)
     q, v, acc, rates, bound = [], [], [], [], []
     for _ in range(sc.n_steps):
         res = sim.step(policy.act(np.zeros((1, len(keys), 7)))[0])
@@ -158,7 +159,7 @@ def test_planned_flight_replays_exactly_and_satisfies_the_constraints(small_run)
 def test_starts_are_recorded_and_the_best_wins(small_run, record_property):
     """Different starts may end in different local optima (the RIS basin vs the direct one): the gap is recorded."""
     _, run_dir = small_run
-    plan = P.Plan.load(run_dir / "plans" / "T4.npz")
+    plan = R.load_plan(run_dir / "plans" / "T4.npz")
     objs = {k: v["objective"] for k, v in plan.starts.items()}
     record_property("start_objectives", objs)
     feasible = {k: o for k, o in objs.items() if plan.starts[k]["violation"] <= plan.planner["feas_tol"]} or objs

@@ -14,9 +14,9 @@ from risjam.baselines.references import (
     cophase,
     max_straight_distance,
     reachable,
-    reference_run,
     straight_policy,
 )
+from risjam.experiments.systems_run import reference_run
 from risjam.errors import RisjamError
 from risjam.experiments.evaluate import evaluate
 from risjam.experiments.rundir import is_complete, read_config, system_of

@@ -12,15 +12,25 @@ from matplotlib.image import imread
 from risjam.experiments.evaluate import evaluate
 from risjam.experiments.profiles import get_profile
 from risjam.experiments.reproduce import (
+    BEYOND,
+    PLANNED_SYSTEMS,
     REFERENCE_SYSTEMS,
     ROBUSTNESS_JAMMERS,
     SYSTEMS,
+    TD3_B1,
     TRAINED_SYSTEMS,
+    beyond_jobs,
+    gathered_runs,
     reproduce_all,
     run_name,
 )
 from risjam.experiments.train import load_policy
-from risjam.schema import CLAIMS, CONVERGENCE, GOAL_REACH, LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN, read_table
+from risjam.schema import (BEYOND_TABLES, CLAIMS, CONVERGENCE, GOAL_REACH, LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN,
+                           read_table)
+
+# the systems' (algo, n_elements) as in the tables: Baseline 1 has N = 0, TD3 trained at b = 1 is "td3-b1"
+TRAINED = {(a, 0 if a == "baseline1" else n) for a, n in TRAINED_SYSTEMS} | {("td3-b1", 20)}
+ALL = TRAINED | set(REFERENCE_SYSTEMS) | set(PLANNED_SYSTEMS)
 
 
 @pytest.fixture(scope="module")
@@ -38,16 +48,15 @@ def test_every_table_valid_and_every_system_present(smoke):
     eps = read_table(out / "test_episodes.csv", TEST_EPISODES)
     steps = read_table(out / "test_steps.csv", TEST_STEPS)
     read_table(out / "landmarks.csv", LANDMARKS)
-    trained = {(a, 0 if a == "baseline1" else n) for a, n in TRAINED_SYSTEMS}
-    systems = trained | set(REFERENCE_SYSTEMS)
-    assert set(map(tuple, train[["algo", "n_elements"]].drop_duplicates().to_numpy())) == trained
-    assert len(train) == len(trained) * profile.episodes * len(profile.seeds)
+    assert len(SYSTEMS) == len(ALL) == 11
+    assert set(map(tuple, train[["algo", "n_elements"]].drop_duplicates().to_numpy())) == TRAINED
+    assert len(train) == len(TRAINED) * profile.episodes * len(profile.seeds)  # smoke: b1's short schedule = smoke's
     nominal = eps[(eps.jammer_x == -25) & (eps.jammer_y == -25)]
-    assert set(map(tuple, nominal[["algo", "n_elements"]].drop_duplicates().to_numpy())) == systems
-    assert len(nominal) == len(systems) * len(profile.durations_s) * profile.test_episodes
+    assert set(map(tuple, nominal[["algo", "n_elements"]].drop_duplicates().to_numpy())) == ALL
+    assert len(nominal) == len(ALL) * len(profile.durations_s) * profile.test_episodes
     moved = eps[(eps.jammer_x != -25) | (eps.jammer_y != -25)]
-    assert set(moved.algo) == {"td3", "ddpg"}
-    assert len(moved) == 4 * len(ROBUSTNESS_JAMMERS) * len(profile.durations_s) * profile.test_episodes
+    assert set(moved.algo) == {"td3", "ddpg", "td3-b1"}
+    assert len(moved) == 5 * len(ROBUSTNESS_JAMMERS) * len(profile.durations_s) * profile.test_episodes
     # the paper's protocol: the trajectory subset has 300 slots (δ = T/300) per (system, T, jammer, episode)
     per = steps.groupby(["algo", "n_elements", "duration_s", "jammer_x", "jammer_y", "episode"]).size()
     assert (per.to_numpy() == 300).all()
@@ -86,7 +95,7 @@ def test_claims_tables_written(smoke):
     claims = read_table(out / "claims.csv", CLAIMS)
     reach = read_table(out / "goal_reach.csv", GOAL_REACH)
     conv = read_table(out / "convergence.csv", CONVERGENCE)
-    assert len(reach) == len(SYSTEMS) and len(conv) == len(TRAINED_SYSTEMS)
+    assert len(reach) == len(SYSTEMS) and len(conv) == len(TRAINED)
     assert set(claims.group) == {"paper", "reference"}
     assert set(claims.verdict) <= {"Reproduced", "Contradicted", "Inconclusive", "Better", "Worse"}
     assert (claims[claims.group == "paper"].verdict == "Inconclusive").all()  # smoke trains one seed
@@ -95,21 +104,90 @@ def test_claims_tables_written(smoke):
 
 def test_all_figures_rendered_nonblank(smoke):
     out, _ = smoke
-    for k in range(4, 12):
+    for k in range(4, 16):
         img = imread(out / "figures" / f"fig{k}.png")
         assert img.std() > 0.05, f"fig{k} looks blank"
         assert (out / "figures" / f"fig{k}.pdf").stat().st_size > 1000
 
 
+def test_planner_and_b1_systems(smoke):
+    """Baseline 3 plans with the smoke planner settings and flies the protocol; td3-N20-b1 trains with 1-bit phases."""
+    import json
+
+    out, _ = smoke
+    profile = get_profile("smoke")
+    planner = out / "runs" / "baseline3-N20"
+    config = json.loads((planner / "config.json").read_text())
+    assert config["algo"] == "baseline3" and config["planner"]["draws"] == 1 and config["planner"]["max_iter"] == 5
+    assert sorted(p.name for p in (planner / "plans").iterdir()) == sorted(f"T{t:g}.npz" for t in profile.durations_s)
+    b1 = json.loads((out / "runs" / TD3_B1.name / "config.json").read_text())
+    assert b1["algo"] == "td3" and b1["scenario"]["phase_bits"] == 1 and b1["profile"]["episodes"] == profile.episodes
+    assert get_profile("paper").short_episodes == 1500 and TD3_B1.profile(get_profile("paper")).episodes == 1500
+    assert TD3_B1.profile(get_profile("paper")).seeds == get_profile("paper").seeds
+
+
+def test_beyond_tables_written(smoke):
+    out, _ = smoke
+    tabs = {name: read_table(out / f"{name}.csv", table) for name, table in BEYOND_TABLES.items()}
+    assert set(tabs) == {"beyond_csi", "beyond_phase_bits", "beyond_jammer_motion", "beyond_ris_size"}
+    bits = tabs["beyond_phase_bits"]
+    b1 = bits[bits.algo == "td3-b1"]
+    assert len(b1) and (b1.trained_phase_bits == 1).all() and set(b1.phase_bits) == {0, 1, 2}
+    assert (bits[bits.algo == "td3"].trained_phase_bits == 0).all()
+    motion = tabs["beyond_jammer_motion"]
+    assert set(map(tuple, motion[["algo", "n_elements"]].drop_duplicates().to_numpy())) == ALL
+    assert set(motion.jammer_motion) == {"static", "gauss_markov", "patrol"}
+    assert set(tabs["beyond_csi"].algo) == {"baseline2"} and set(tabs["beyond_ris_size"].n_elements) == {20, 40}
+    assert (motion.groupby(["algo", "jammer_motion"]).size() == get_profile("smoke").test_episodes).all()
+
+
+def _state(out: Path) -> dict:
+    """(mtime, bytes) of everything reproduce-all computes: the run directories and the beyond tables."""
+    files = [p for p in (out / "runs").rglob("*") if p.is_file()] + sorted(out.glob("beyond_*"))
+    return {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in files}
+
+
 def test_second_invocation_does_no_work(smoke):
     out, _ = smoke
-    run = out / "runs" / run_name("td3", 20)
-    before = {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()}
+    before = _state(out)
     lines: list[str] = []
     reproduce_all(get_profile("smoke"), out, max_workers=2, echo=lines.append)
-    assert sum("skipped" in ln for ln in lines) == len(SYSTEMS)
+    assert sum(" skipped" in ln and ln.startswith("[") for ln in lines) == len(SYSTEMS)
+    assert sum("up to date, skipped" in ln for ln in lines) == len(BEYOND)
     assert not any("completed" in ln or "submitted" in ln for ln in lines)
-    assert {p: p.stat().st_mtime_ns for p in run.rglob("*") if p.is_file()} == before
+    assert _state(out) == before
+
+
+def test_beyond_table_recomputed_when_its_record_differs(smoke):
+    """A beyond table is recomputed iff the settings / input runs recorded beside it differ from the wanted ones."""
+    import json
+
+    out, _ = smoke
+    profile = get_profile("smoke")
+    runs = gathered_runs(out / "runs", profile, {})
+    assert beyond_jobs(runs, out, profile, lambda s: None) == []
+    record = out / "beyond_csi.json"
+    kept = record.read_text()
+    meta = json.loads(kept)
+    meta["inputs"]["settings"]["episodes"] += 1  # made with other settings
+    record.write_text(json.dumps(meta))
+    assert [j.name for j in beyond_jobs(runs, out, profile, lambda s: None)] == ["beyond-csi"]
+    meta = json.loads(kept)
+    meta["inputs"]["runs"][0]["policy"] = "0" * 40  # made from another policy
+    record.write_text(json.dumps(meta))
+    assert [j.name for j in beyond_jobs(runs, out, profile, lambda s: None)] == ["beyond-csi"]
+    record.write_text(kept)
+    (out / "beyond_ris_size.json").unlink()  # no record: recomputed, and re-recorded
+    before = _state(out)
+    lines: list[str] = []
+    reproduce_all(profile, out, max_workers=2, echo=lines.append)
+    assert any("beyond-ris-size completed" in ln for ln in lines), lines
+    assert sum("up to date, skipped" in ln for ln in lines) == len(BEYOND) - 1
+    after = _state(out)
+    changed = {p for p in after if after[p] != before.get(p)}
+    assert changed == {out / "beyond_ris_size.csv", out / "beyond_ris_size.json"}
+    assert after[out / "beyond_ris_size.csv"][1] == before[out / "beyond_ris_size.csv"][1]  # deterministic
+    assert beyond_jobs(runs, out, profile, lambda s: None) == []
 
 
 def test_test_protocol_is_noise_free_and_deterministic(smoke, tmp_path):

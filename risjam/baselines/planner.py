@@ -68,10 +68,10 @@ by the mobility model's guarantee.
 Moving jammer.  With ``jammer_motion`` other than "static" the planner plans for the jammer at its nominal position
 q_jammer (it knows the model's statistics, not the track); the phases still see the slot's true channels.
 
-Run directory (``risjam baseline planner``): ``<out>/baseline3-N<N>/`` with ``config.json`` (algo, n_elements,
-scenario, planner settings, provenance), ``plans/T<T>.npz`` (one per duration; ``T<T>-J<x>_<y>.npz`` for another
-jammer position; accelerations, objective history, timing), the test protocol's ``test/`` and ``DONE``.
-Evaluation reuses a cached plan whose scenario and settings match, and plans (and caches) otherwise.
+Plans for the test protocol.  A plan is made for :func:`planning_scenario` of the test scenario (phase resolution
+and jammer motion at their static, continuous values), so one plan per mission duration serves every test-time
+variant.  The plan cache and the run directory (``risjam baseline planner``, ``reproduce-all``'s ``baseline3-N20``)
+are written by ``risjam.experiments.systems_run``; this module holds no files (:meth:`Plan.to_bytes`).
 """
 
 from __future__ import annotations
@@ -81,7 +81,6 @@ import math
 import os
 import time
 from dataclasses import asdict, dataclass, field, fields
-from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -93,7 +92,6 @@ from risjam.sim import mobility
 
 ALGO = "baseline3"
 STARTS = ("straight", "via-bs", "via-ris")
-PLANS_DIR = "plans"
 
 
 @dataclass(frozen=True)
@@ -648,10 +646,9 @@ class Plan:
     scenario: dict[str, Any]
     planner: dict[str, Any]
 
-    def save(self, path: Path) -> None:
+    def to_bytes(self) -> bytes:
+        """The plan as ``.npz`` bytes (accelerations, positions, history arrays and a JSON ``meta``)."""
         import io
-
-        from risjam.atomic import atomic_write_bytes
 
         meta = {k: getattr(self, k) for k in ("start", "objective", "objective_dinkelbach", "final_distance",
                                                "goal_radius", "reachable", "scaled_slots", "seconds",
@@ -660,17 +657,20 @@ class Plan:
         np.savez(buf, accelerations=self.accelerations, positions=self.positions,
                  meta=np.array(json.dumps(meta, default=float)),
                  **{f"history_{k}": v for k, v in self.history.items()})
-        atomic_write_bytes(path, buf.getvalue())
+        return buf.getvalue()
 
     @classmethod
-    def load(cls, path: Path) -> "Plan":
+    def from_bytes(cls, data: bytes, what: str = "plan") -> "Plan":
+        """The plan of :meth:`to_bytes`; unreadable data is a RisjamError naming ``what``."""
+        import io
+
         try:
-            with np.load(path) as z:
+            with np.load(io.BytesIO(data)) as z:
                 meta = json.loads(str(z["meta"]))
                 hist = {k[len("history_"):]: z[k] for k in z.files if k.startswith("history_")}
                 return cls(accelerations=z["accelerations"], positions=z["positions"], history=hist, **meta)
-        except (OSError, KeyError, ValueError, TypeError) as exc:
-            raise RisjamError(f"corrupt plan file {path}: {exc}") from None
+        except (OSError, KeyError, ValueError, TypeError, EOFError) as exc:
+            raise RisjamError(f"corrupt plan file {what}: {exc}") from None
 
 
 def plan(sc: Scenario, cfg: PlannerConfig | None = None, log: Callable[[str], None] | None = None) -> Plan:
@@ -725,7 +725,7 @@ def plan(sc: Scenario, cfg: PlannerConfig | None = None, log: Callable[[str], No
 
 
 # ---------------------------------------------------------------------------------------------------------------------
-# The flight policy of the test protocol, and the plan cache of a run directory
+# The flight policy of the test protocol (the plan cache and run directory: risjam.experiments.systems_run)
 # ---------------------------------------------------------------------------------------------------------------------
 
 
@@ -750,75 +750,8 @@ class PlannedPolicy:
         return np.broadcast_to(a, (1, obs.shape[1], 3)).copy()
 
 
-def _read_run_config(run_dir: Path) -> dict[str, Any]:
-    path = Path(run_dir) / "config.json"
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return {}
-
-
-def plan_path(run_dir: Path, sc: Scenario, nominal_jammer: Sequence[float] | None = None) -> Path:
-    """``plans/T<T>.npz`` (``T<T>-J<x>_<y>.npz`` if the jammer is not at ``nominal_jammer``)."""
-    name = f"T{sc.horizon_s:g}"
-    if nominal_jammer is not None and not np.allclose(sc.q_jammer, nominal_jammer):
-        name += f"-J{sc.q_jammer[0]:g}_{sc.q_jammer[1]:g}"
-    return Path(run_dir) / PLANS_DIR / f"{name}.npz"
-
-
-def cached_plan(sc: Scenario, run_dir: Path, cfg: PlannerConfig | None = None,
-                log: Callable[[str], None] | None = None) -> Plan:
-    """The run's plan for scenario ``sc``: loaded if cached for the same scenario and settings, else planned, cached."""
-    config = _read_run_config(run_dir)
-    if cfg is None:
-        cfg = planner_config(config.get("planner", {}))
-    nominal = config.get("scenario", {}).get("q_jammer")
-    path = plan_path(run_dir, sc, nominal)
-    if path.is_file():
-        p = Plan.load(path)
-        if p.scenario == sc.to_dict() and p.planner == cfg.to_dict():
-            return p
-    p = plan(sc, cfg, log)
-    p.save(path)
-    return p
-
-
-def planned_policy(scenario: Scenario, run_dir: Path) -> PlannedPolicy:
-    """A fresh open-loop policy flying the run's plan for ``scenario`` (systems.flight_policy("baseline3", ...))."""
-    return PlannedPolicy(cached_plan(scenario, Path(run_dir)).accelerations, scenario.a_max)
-
-
-# ---------------------------------------------------------------------------------------------------------------------
-# `risjam baseline planner`: plan every duration, then the test protocol (a runner: imports risjam.experiments)
-# ---------------------------------------------------------------------------------------------------------------------
-
-
-def run(scenario: Scenario, out_dir: Path, durations_s: Sequence[float], episodes: int,
-        cfg: PlannerConfig | None = None, trajectory_episodes: int = 3,
-        log: Callable[[str], None] | None = None) -> Path:
-    """Write ``<out>/baseline3-N<N>/`` (config.json, plans/, test/, DONE) and return it; see the module docstring."""
-    import torch
-
-    from risjam.atomic import ensure_writable_dir
-    from risjam.experiments.evaluate import evaluate
-    from risjam.experiments.rundir import mark_complete, write_config
-    from risjam.scenario import scenario_for_test
-
-    torch.set_num_threads(1)
-    cfg = cfg or PlannerConfig()
-    if not scenario.ris:
-        raise RisjamError("the planner (Baseline 3) plans the RIS system: scenario key 'ris' must be true")
-    if episodes <= 0 or not durations_s or any(not t > 0 for t in durations_s):
-        raise RisjamError("the planner needs episodes > 0 and positive durations")
-    run_dir = ensure_writable_dir(Path(out_dir) / f"{ALGO}-N{scenario.n_elements}")
-    write_config(run_dir, {"algo": ALGO, "n_elements": scenario.n_elements, "scenario": scenario.to_dict(),
-                           "planner": cfg.to_dict(), "durations_s": [float(t) for t in durations_s],
-                           "test_episodes": int(episodes)})
-    for dur in durations_s:
-        p = cached_plan(scenario_for_test(scenario, dur), run_dir, cfg, log)
-        if log:
-            log(f"T={dur:g}s: start {p.start}, surrogate {p.objective:.3f}, Dinkelbach {p.objective_dinkelbach:.3f} "
-                f"bit/s/Hz, final distance {p.final_distance:.2f} m, planned in {p.seconds:.1f} s")
-    evaluate(run_dir, list(durations_s), episodes, None, trajectory_episodes)
-    mark_complete(run_dir)
-    return run_dir
+def planning_scenario(sc: Scenario) -> Scenario:
+    """The scenario a plan is made for: ``sc`` with the test-time hardware and jammer-motion keys at their static,
+    continuous values (the planner plans for the jammer at q_jammer and with its continuous surrogate), so that a
+    plan serves every phase resolution and jammer motion of the same mission."""
+    return sc.replace(phase_bits=0, jammer_motion="static")

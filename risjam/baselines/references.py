@@ -28,17 +28,14 @@ floor are enforced by ``risjam.sim.mobility.step`` as for every system; on the d
 scenario q_F (343 m away) is reachable for T ≥ 16.5 s (within the 10 m goal radius for T ≥ 16.2 s): at T = 5, 10, 15 s
 the fastest flight ends 304, 209 and 56 m short.
 
-Run directories: :func:`reference_run` writes ``<out>/<algo>-N<n>/config.json`` (no ``train.csv``, no policy) so that
-``risjam.experiments.evaluate.evaluate`` flies the test protocol on it like on any trained run.
+Run directories of the references (``config.json``, no ``train.csv``, no policy) are written by
+``risjam.experiments.systems_run.reference_run``; ``evaluate`` then flies the test protocol on them like on any run.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
-from risjam.errors import RisjamError
 from risjam.scenario import Scenario
 from risjam.sim.batch import OBS_DIM, POS_SCALE_M, wrap_phase
 
@@ -156,29 +153,5 @@ class CoPhaseSolver:
         return theta
 
 
-# ------------------------------------------------------------------------------------------------- run directories
-def reference_run(algo: str, scenario: Scenario, out_dir: str | Path, name: str | None = None) -> Path:
-    """Create (or re-create identically) the run directory ``<out_dir>/<algo>-N<n>`` of a reference; returns it.
-
-    It holds ``config.json`` (algo, n_elements, obs/act dims, the scenario, a description, risjam version and git
-    commit) and ``DONE`` (nothing to train); ``evaluate(run_dir, ...)`` then runs the test protocol on it.
-    """
-    from risjam.atomic import ensure_writable_dir
-    from risjam.experiments.rundir import mark_complete, write_config  # the run-directory format (lazy: upper layer)
-
-    if algo not in ALGOS:
-        raise RisjamError(f"unknown reference {algo!r}; choose one of {', '.join(ALGOS)}")
-    if not scenario.ris:
-        raise RisjamError(f"reference {algo!r} needs a scenario with a RIS (ris = true)")
-    n = scenario.n_elements
-    run = Path(out_dir) / (name or f"{algo}-N{n}")
-    ensure_writable_dir(run)
-    act_dim = n + 3 if algo == "straight" else 3
-    write_config(run, {"algo": algo, "n_elements": n, "obs_dim": OBS_DIM, "act_dim": act_dim,
-                       "scenario": scenario.to_dict(), "reference": DESCRIPTIONS[algo]})
-    mark_complete(run)
-    return run
-
-
 __all__ = ["ALGOS", "CoPhaseSolver", "StraightPolicy", "cophase", "line_acceleration_limit", "max_straight_distance",
-           "reachable", "reference_run", "straight_acceleration", "straight_policy"]
+           "reachable", "straight_acceleration", "straight_policy"]

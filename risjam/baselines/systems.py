@@ -15,8 +15,9 @@ method, ``BatchSim.reset`` calls it with the initial slot's channels.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Callable
+
+import numpy as np
 
 from risjam.scenario import Scenario
 
@@ -50,14 +51,17 @@ def phase_solver_for(algo: str, scenario: Scenario) -> Callable | None:
     return None
 
 
-def flight_policy(algo: str, scenario: Scenario, run_dir: Path) -> Any:
-    """A fresh flight policy of the non-learned system ``algo`` for one test rollout on ``scenario``."""
+def flight_policy(algo: str, scenario: Scenario, accelerations: np.ndarray | None = None) -> Any:
+    """A fresh flight policy of the non-learned system ``algo`` for one test rollout on ``scenario``; the planner
+    flies ``accelerations`` (T_w, 3), its plan for this mission (``risjam.experiments.systems_run`` finds it)."""
     if algo in REFERENCES:
         from risjam.baselines.references import straight_policy
 
         return straight_policy(scenario, with_phases=algo == "straight")
     if algo in PLANNED:
-        from risjam.baselines.planner import planned_policy
+        from risjam.baselines.planner import PlannedPolicy
 
-        return planned_policy(scenario, run_dir)
+        if accelerations is None:
+            raise ValueError("the planner's flight policy needs its planned accelerations")
+        return PlannedPolicy(accelerations, scenario.a_max)
     raise KeyError(algo)

@@ -18,7 +18,10 @@ each writing one tidy CSV (schema in :mod:`risjam.schema`) and a ``<table>.json`
   trained flight, replayed open loop (the accelerations it flew at its trained N, so the flight does not change with
   N and nothing is retrained).  TD3 enters Fig 15 at the N it was trained for, from ``test_episodes``.
 
-``source`` is a results directory (its ``runs/*`` that are complete) or a sequence of run directories.
+``source`` is a results directory (its ``runs/*`` that are complete, found by ``risjam.experiments.gather``) or a
+sequence of run directories.  The ``algo`` column names the system (``risjam.schema.system_name``), so a run trained
+with b-bit phases (``td3-b1``) has its own rows.  ``reproduce-all`` runs all four on its gathered runs
+(``risjam.experiments.reproduce.beyond_step``).
 """
 
 from __future__ import annotations
@@ -37,9 +40,10 @@ import pandas as pd
 from risjam.atomic import atomic_write_text, ensure_writable_dir
 from risjam.errors import RisjamError
 from risjam.experiments.evaluate import TEST_STREAM
-from risjam.experiments.rundir import is_complete, provenance, read_config, system_of
+from risjam.experiments.rundir import is_complete, provenance, system_of
 from risjam.scenario import Scenario, load_scenario, scenario_for_test, scenario_from_record
-from risjam.schema import BEYOND_CSI, BEYOND_JAMMER_MOTION, BEYOND_PHASE_BITS, BEYOND_RIS_SIZE, Table, write_table
+from risjam.schema import (BEYOND_CSI, BEYOND_JAMMER_MOTION, BEYOND_PHASE_BITS, BEYOND_RIS_SIZE, Table, system_name,
+                           write_table)
 from risjam.sim import channels as ch
 from risjam.sim.batch import BatchSim, cscg, episode_streams
 
@@ -62,38 +66,48 @@ class Run:
     n_elements: int
     scenario: Scenario  # as trained (recorded), before any test-time change
 
+    @property
+    def system(self) -> str:
+        """The ``algo`` column of its rows (``risjam.schema.system_name``: e.g. td3-b1 when trained at b = 1)."""
+        return system_name(self.algo, self.scenario.phase_bits)
+
 
 def find_runs(source: str | Path | Sequence[str | Path]) -> list[Run]:
-    """The complete runs of a results directory (``<source>/runs/*``) or of the given run directories."""
+    """The complete runs of a results directory (its ``runs/``, gathered by ``risjam.experiments.gather``; runs
+    without ``DONE`` are left out) or of the given run directories (each must be complete)."""
+    from risjam.experiments.gather import gather, is_run_dir
+
     if isinstance(source, (str, Path)):
         root = Path(source)
-        if (root / "config.json").is_file():
+        if is_run_dir(root):
             paths, explicit = [root], True
         elif (root / "runs").is_dir():
-            paths = sorted(p for p in (root / "runs").iterdir() if (p / "config.json").is_file())
-            explicit = False
+            paths, explicit = [root / "runs"], False
         else:
             raise RisjamError(f"{root}: neither a run directory (config.json) nor a results directory with runs/")
     else:
         paths, explicit = [Path(p) for p in source], True
+        for path in paths:
+            if not is_run_dir(path):
+                raise RisjamError(f"not a run directory (no config.json): {path}")
     runs = []
-    for path in paths:
-        config = read_config(path)
-        if not is_complete(path):
+    for found in gather(paths):
+        if not is_complete(found.path):
             if explicit:
-                raise RisjamError(f"run {path} is not complete (no DONE)")
+                raise RisjamError(f"run {found.path} is not complete (no DONE)")
             continue
         try:
-            algo, n = system_of(config)
-            sc = scenario_from_record(config["scenario"])
+            algo, n = system_of(found.config)
+            sc = scenario_from_record(found.config["scenario"])
         except (KeyError, TypeError, RisjamError) as exc:
-            raise RisjamError(f"{path / 'config.json'}: no complete scenario ({exc})") from None
-        runs.append(Run(path, algo, n, sc))
+            raise RisjamError(f"{found.path / 'config.json'}: no complete scenario ({exc})") from None
+        runs.append(Run(found.path, algo, n, sc))
     return runs
 
 
 def _flight_policy(run: Run, sc: Scenario):
-    from risjam.baselines.systems import NON_LEARNED, flight_policy
+    from risjam.baselines.systems import NON_LEARNED
+    from risjam.experiments.systems_run import flight_policy
     from risjam.experiments.train import load_policy
 
     return flight_policy(run.algo, sc, run.path) if run.algo in NON_LEARNED else load_policy(run.path)
@@ -133,14 +147,17 @@ def _rows(seeds: Sequence[int], per_ep: Mapping[str, np.ndarray], **cols: Any) -
 
 
 def _write(rows: list[pd.DataFrame], out: str | Path, table: Table, meta: Mapping[str, Any], t0: float,
-           cpu0: float) -> Path:
+           cpu0: float, inputs: Mapping[str, Any] | None = None) -> Path:
+    """Write ``out/<table>.csv`` and ``out/<table>.json`` (parameters, times, provenance and, if given, ``inputs``:
+    the record ``reproduce-all`` compares to decide whether the table is up to date)."""
     if not rows:
         raise RisjamError(f"{table.name}: nothing to write")
     out = Path(out)
     ensure_writable_dir(out)
     path = write_table(pd.concat(rows, ignore_index=True), out / f"{table.name}.csv", table)
     atomic_write_text(out / f"{table.name}.json", json.dumps(
-        {**meta, "wall_time_s": round(time.perf_counter() - t0, 3), "cpu_time_s": round(time.process_time() - cpu0, 3),
+        {**meta, **({"inputs": dict(inputs)} if inputs is not None else {}),
+         "wall_time_s": round(time.perf_counter() - t0, 3), "cpu_time_s": round(time.process_time() - cpu0, 3),
          **provenance()}, indent=2, default=str) + "\n")
     return path
 
@@ -210,7 +227,8 @@ class ImperfectCsiSolver:
 
 
 def run_csi(source, out: str | Path, nmse_db: Sequence[float] = NMSE_DB, delays: Sequence[int] = DELAYS,
-            episodes: int = EPISODES, duration_s: float = DURATION_S) -> Path:
+            episodes: int = EPISODES, duration_s: float = DURATION_S,
+            inputs: Mapping[str, Any] | None = None) -> Path:
     """Fig 12's data: every complete Baseline 2 run of ``source`` flown with :class:`ImperfectCsiSolver` at each NMSE
     (dB, fresh CSI) and each delay (slots, exact CSI) at T = ``duration_s``; writes ``out/beyond_csi.csv``."""
     t0, cpu0 = time.perf_counter(), time.process_time()
@@ -231,18 +249,19 @@ def run_csi(source, out: str | Path, nmse_db: Sequence[float] = NMSE_DB, delays:
         policy = load_policy(run.path)
         for imp, lvl, solver in solvers:
             per = fly(policy, BatchSim(sc, phase_solver=solver), episodes)
-            rows.append(_rows(policy.seeds, per, algo=run.algo, n_elements=run.n_elements, duration_s=duration_s,
+            rows.append(_rows(policy.seeds, per, algo=run.system, n_elements=run.n_elements, duration_s=duration_s,
                               impairment=imp, level=lvl))
     meta = {"runs": [str(r.path) for r in runs], "nmse_db": list(map(float, nmse_db)), "delays": list(delays),
             "episodes": episodes, "duration_s": duration_s,
             "error_model": "h_hat = h + e, e ~ CN(0, eps^2 E|h|^2) per link and element; "
                            "delayed: exact CSI k slots old"}
-    return _write(rows, out, BEYOND_CSI, meta, t0, cpu0)
+    return _write(rows, out, BEYOND_CSI, meta, t0, cpu0, inputs)
 
 
 # ------------------------------------------------------------------------------------------- 2. discrete phases
 def run_phase_bits(source, out: str | Path, bits: Sequence[int] = PHASE_BITS, episodes: int = EPISODES,
-                   duration_s: float = DURATION_S) -> Path:
+                   duration_s: float = DURATION_S,
+            inputs: Mapping[str, Any] | None = None) -> Path:
     """Fig 13's data: every complete RIS system of ``source`` tested with ``phase_bits = b`` for each b (0 =
     continuous) at T = ``duration_s``, whatever it was trained with; writes ``out/beyond_phase_bits.csv``."""
     t0, cpu0 = time.perf_counter(), time.process_time()
@@ -260,17 +279,18 @@ def run_phase_bits(source, out: str | Path, bits: Sequence[int] = PHASE_BITS, ep
             sc = scenarios[(run.path, b)]
             policy = _flight_policy(run, sc)
             per = fly(policy, _standard_sim(run.algo, sc), episodes)
-            rows.append(_rows(policy.seeds, per, algo=run.algo, n_elements=run.n_elements,
+            rows.append(_rows(policy.seeds, per, algo=run.system, n_elements=run.n_elements,
                               trained_phase_bits=run.scenario.phase_bits, phase_bits=int(b), duration_s=duration_s))
     meta = {"runs": [str(r.path) for r in runs], "bits": list(map(int, bits)), "episodes": episodes,
             "duration_s": duration_s}
-    return _write(rows, out, BEYOND_PHASE_BITS, meta, t0, cpu0)
+    return _write(rows, out, BEYOND_PHASE_BITS, meta, t0, cpu0, inputs)
 
 
 # ------------------------------------------------------------------------------------------- 3. moving jammer
 def run_jammer_motion(source, out: str | Path, motions: Sequence[str] = MOTIONS, speed_mps: float | None = None,
                       memory: float | None = None, patrol_radius_m: float | None = None, episodes: int = EPISODES,
-                      duration_s: float = DURATION_S) -> Path:
+                      duration_s: float = DURATION_S,
+            inputs: Mapping[str, Any] | None = None) -> Path:
     """Fig 14's data: every complete system of ``source`` tested with ``jammer_motion = m`` for each motion model at
     T = ``duration_s``; the motion parameters default to each run's scenario (the shipped defaults for runs that
     predate them); writes ``out/beyond_jammer_motion.csv``."""
@@ -291,12 +311,12 @@ def run_jammer_motion(source, out: str | Path, motions: Sequence[str] = MOTIONS,
             sc = scenarios[(run.path, m)]
             policy = _flight_policy(run, sc)
             per = fly(policy, _standard_sim(run.algo, sc), episodes)
-            rows.append(_rows(policy.seeds, per, algo=run.algo, n_elements=run.n_elements, duration_s=duration_s,
+            rows.append(_rows(policy.seeds, per, algo=run.system, n_elements=run.n_elements, duration_s=duration_s,
                               jammer_motion=m, jammer_speed_mps=sc.jammer_speed_mps, jammer_memory=sc.jammer_memory,
                               jammer_patrol_radius_m=sc.jammer_patrol_radius_m))
     meta = {"runs": [str(r.path) for r in runs], "motions": list(motions), "overrides": params,
             "episodes": episodes, "duration_s": duration_s}
-    return _write(rows, out, BEYOND_JAMMER_MOTION, meta, t0, cpu0)
+    return _write(rows, out, BEYOND_JAMMER_MOTION, meta, t0, cpu0, inputs)
 
 
 # ------------------------------------------------------------------------------------------------- 4. RIS size
@@ -335,7 +355,8 @@ def _base_scenario(runs: Sequence[Run]) -> Scenario:
 
 def run_ris_size(source, out: str | Path, shapes: Sequence[tuple[int, int]] = RIS_SHAPES,
                  references: Sequence[str] | None = None, episodes: int = EPISODES,
-                 duration_s: float = DURATION_S) -> Path:
+                 duration_s: float = DURATION_S,
+            inputs: Mapping[str, Any] | None = None) -> Path:
     """Fig 15's data at T = ``duration_s`` for each RIS shape (n_x, n_y): the references (default all three) along
     their straight flight on the physics of :func:`_base_scenario`, and every complete Baseline 2 run's Dinkelbach
     phases along its trained flight replayed open loop; writes ``out/beyond_ris_size.csv``."""
@@ -357,7 +378,7 @@ def run_ris_size(source, out: str | Path, shapes: Sequence[tuple[int, int]] = RI
     rows = []
     for (nx, ny), sc in sized.items():
         for algo in references:
-            policy = flight_policy(algo, sc, None)
+            policy = flight_policy(algo, sc)
             per = fly(policy, _standard_sim(algo, sc), episodes)
             rows.append(_rows(policy.seeds, per, algo=algo, n_elements=nx * ny, n_x=nx, n_y=ny, flight="straight",
                               duration_s=duration_s))
@@ -372,7 +393,7 @@ def run_ris_size(source, out: str | Path, shapes: Sequence[tuple[int, int]] = RI
                               flight=f"baseline2-N{run.n_elements}", duration_s=duration_s))
     meta = {"runs": [str(r.path) for r in b2], "shapes": [list(s) for s in shapes], "references": list(references),
             "episodes": episodes, "duration_s": duration_s}
-    return _write(rows, out, BEYOND_RIS_SIZE, meta, t0, cpu0)
+    return _write(rows, out, BEYOND_RIS_SIZE, meta, t0, cpu0, inputs)
 
 
 EXPERIMENTS: dict[str, Callable[..., Path]] = {"csi": run_csi, "phase-bits": run_phase_bits,

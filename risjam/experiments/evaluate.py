@@ -22,7 +22,7 @@ import pandas as pd
 from risjam.atomic import atomic_write_text
 from risjam.errors import RisjamError
 from risjam.experiments.rundir import provenance, read_config, system_of
-from risjam.schema import TEST_EPISODES, TEST_STEPS, write_table
+from risjam.schema import TEST_EPISODES, TEST_STEPS, system_name, write_table
 from risjam.scenario import Scenario, scenario_for_test, scenario_from_record
 
 TEST_STREAM = 2**31 - 1  # first entry of every test episode key; training keys start with the seed
@@ -81,9 +81,11 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
         raise RisjamError(f"{run_dir / 'config.json'}: no complete scenario ({exc})") from None
     if episodes <= 0 or not durations_s or any(t <= 0 for t in durations_s):
         raise RisjamError("test needs episodes > 0 and positive durations")
-    from risjam.baselines.systems import NON_LEARNED, flight_policy
+    from risjam.baselines.systems import NON_LEARNED
+    from risjam.experiments.systems_run import flight_policy
 
     learned = algo not in NON_LEARNED
+    label = system_name(algo, base.phase_bits)
     policy = load_policy(run_dir) if learned else None
     jammers = list(jammers) if jammers else [tuple(base.q_jammer[:2])]
     ep_rows, step_rows = [], []
@@ -97,7 +99,7 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
             per_ep, traj = rollout(policy, algo, sc, episodes, trajectory_episodes)
             for i, seed in enumerate(policy.seeds):
                 ep_rows.append(pd.DataFrame({
-                    "algo": algo, "n_elements": n_elements, "seed": seed, "duration_s": float(dur),
+                    "algo": label, "n_elements": n_elements, "seed": seed, "duration_s": float(dur),
                     "jammer_x": float(jx), "jammer_y": float(jy), "nominal": nominal, "episode": np.arange(episodes),
                     "mean_rate": per_ep["mean_rate"][i], "sum_rate": per_ep["sum_rate"][i],
                     "final_distance": per_ep["final_distance"][i],
@@ -107,7 +109,7 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
                 t = np.tile((np.arange(steps) + 1) * sc.delta, n_traj)
                 p = traj["position"][i].reshape(-1, 3)
                 step_rows.append(pd.DataFrame({
-                    "algo": algo, "n_elements": n_elements, "seed": seed, "duration_s": float(dur),
+                    "algo": label, "n_elements": n_elements, "seed": seed, "duration_s": float(dur),
                     "jammer_x": float(jx), "jammer_y": float(jy), "nominal": nominal,
                     "episode": np.repeat(np.arange(n_traj), steps),
                     "t": np.round(t, 9), "x": p[:, 0], "y": p[:, 1], "z": p[:, 2],

@@ -5,6 +5,8 @@ duration T = 5..40 s).  ``quick`` runs in minutes on a 2-core laptop and ``smoke
 convergence (a stock TD3 here needs ~600-1000 episodes), they exercise the whole pipeline.  ``paper`` trains five
 seeds side by side (one ensemble): the paper reports one training run per system, but one seed is a random draw
 (TD3 N=20 gave 1.30 / 4.01 / 0.95 bit/s/Hz at T = 30 s over three seeds), so seeds are the unit of evidence.
+``short_episodes`` is the declared shortened schedule of the extra systems trained with another scenario (TD3 N=20
+at 1-bit phases: half the paper's episodes, same seeds; smoke: the smoke schedule).
 """
 
 from __future__ import annotations
@@ -26,6 +28,9 @@ class Profile:
     durations_s: tuple[float, ...]  # mission durations T of the test protocol
     trajectory_episodes: int  # test episodes per (seed, T) whose per-slot trajectory is written
     warmup_steps: int  # uniform-random actions before learning starts (per seed)
+    #: training episodes of the systems on the declared shortened schedule (reproduce-all's td3-N20-b1); None: the
+    #: full ``episodes`` (never more than ``episodes``)
+    short_episodes: int | None = None
 
     def replace(self, **kw) -> "Profile":
         return replace(self, **kw)
@@ -38,9 +43,9 @@ PROFILES: dict[str, Profile] = {
     "smoke": Profile("smoke", episodes=3, seeds=(0,), checkpoint_every=2, test_episodes=8,
                      durations_s=(5.0, 30.0, 40.0), trajectory_episodes=1, warmup_steps=300),
     "quick": Profile("quick", episodes=150, seeds=(0, 1), checkpoint_every=25, test_episodes=100,
-                     durations_s=DURATIONS_S, trajectory_episodes=2, warmup_steps=3000),
+                     durations_s=DURATIONS_S, trajectory_episodes=2, warmup_steps=3000, short_episodes=75),
     "paper": Profile("paper", episodes=3000, seeds=(0, 1, 2, 3, 4), checkpoint_every=100, test_episodes=500,
-                     durations_s=DURATIONS_S, trajectory_episodes=3, warmup_steps=3000),
+                     durations_s=DURATIONS_S, trajectory_episodes=3, warmup_steps=3000, short_episodes=1500),
 }
 
 

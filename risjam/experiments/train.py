@@ -37,7 +37,7 @@ from risjam.atomic import atomic_write_bytes, atomic_write_text, ensure_writable
 from risjam.errors import RisjamError
 from risjam.experiments.profiles import Profile
 from risjam.experiments.rundir import DONE, provenance
-from risjam.schema import TRAIN, write_table
+from risjam.schema import TRAIN, system_name, write_table
 
 ALGOS = ("td3", "ddpg", "baseline1", "baseline2")
 CHECKPOINT = "checkpoints/latest.pt"
@@ -297,6 +297,7 @@ def train(
     cfg = config_for(algo, hp_overrides)
     sc = system_scenario(algo, scenario)
     n = sc.n_elements if sc.ris else 0
+    label = system_name(algo, sc.phase_bits)  # the algo column of train.csv (risjam.schema.system_name)
     run_dir = Path(out_dir) / (run_name or f"{algo}-N{n}")
     if (run_dir / DONE).exists() and resume:
         return run_dir
@@ -325,13 +326,13 @@ def train(
                 state.episode = episode
                 rows.extend(out)
                 if episode % profile.checkpoint_every == 0 or episode == total:
-                    _save_checkpoint(run_dir, agent, state, rows, algo, n)
+                    _save_checkpoint(run_dir, agent, state, rows, label, n)
                     checkpointed = episode
                 bar.update(episode, out, agent.S * out[0]["steps"] / (time.perf_counter() - t0))
                 _after_episode(episode)
                 if stop is not None and stop.signum is not None and episode < total:
                     if checkpointed != episode:
-                        _save_checkpoint(run_dir, agent, state, rows, algo, n)
+                        _save_checkpoint(run_dir, agent, state, rows, label, n)
                         checkpointed = episode
                     raise TrainingInterrupted(run_dir, stop.signum, episode, checkpointed, total)
     except TrainingInterrupted:
@@ -339,7 +340,7 @@ def train(
     except KeyboardInterrupt:
         signum = stop.signum if stop is not None and stop.signum is not None else signal.SIGINT
         raise TrainingInterrupted(run_dir, int(signum), state.episode, checkpointed, total) from None
-    _write_rows(run_dir, rows, algo, n)
+    _write_rows(run_dir, rows, label, n)
     _save_policy(run_dir, agent, algo, n)
     atomic_write_text(run_dir / DONE, time.strftime("%Y-%m-%dT%H:%M:%S") + "\n")
     return run_dir

@@ -163,7 +163,8 @@ def fig13(beyond_phase_bits: pd.DataFrame, duration_s: float | None = None) -> F
             x = np.array([pos[int(b)] for b in st["phase_bits"]]) + (i - (len(keys) - 1) / 2) * dodge
             srt = np.argsort(x)
             y = st["mean"].to_numpy()
-            label = _label(algo, n) + (f", N={n}" if algo in _LABELS else "") + (f" (trained b={tb})" if tb else "")
+            label = _label(algo, n) + (f", N={n}" if algo in _LABELS else "")
+            label += f" (trained b={tb})" if tb and "trained at b=" not in label else ""
             ax.errorbar(x[srt], y[srt], yerr=np.vstack([y - st["lo"].to_numpy(), st["hi"].to_numpy() - y])[:, srt],
                         color=colour, marker=marker, ls=ls, ms=3.5, capsize=2, elinewidth=0.7, capthick=0.7,
                         mfc="none", label=label)

@@ -4,7 +4,8 @@ A *system* is the pair ``(algo, n_elements)`` of the tidy tables (risjam.schema)
 Section V are listed in :data:`SYSTEMS` in the order of the panels of Fig. 4; the non-learning references and the
 model-based planner in :data:`REFERENCES` (greys and dark colours, dotted/dash-dotted: yardsticks, not contenders).  A
 reference on another RIS size keeps its colour and gets ", N=<n>" in its label.  Any other system found in the data
-gets a generated label and a spare colour, so nothing present is silently dropped (except in the fixed 2x3 grid of
+gets a generated label and a spare colour (a system trained with b-bit phases, ``<algo>-b<b>``, its system's colour
+with a dotted line), so nothing present is silently dropped (except in the fixed 2x3 grid of
 Fig. 4, which shows trained systems only).
 """
 
@@ -93,6 +94,10 @@ def system_style(algo: str, n_elements: int) -> SystemStyle:
     key = (str(algo), int(n_elements))
     if key in _BY_KEY:
         return _BY_KEY[key]
+    base, sep, bits = key[0].rpartition("-b")
+    if sep and bits.isdigit() and base:  # trained with b-bit phases (risjam.schema.system_name): its system, dotted
+        s = system_style(base, key[1])
+        return SystemStyle(key[0], key[1], f"{s.label}, trained at b={bits}", s.color, s.marker, (0, (1, 1.2)))
     if key[0] in _REF_BY_ALGO:
         ref = _REF_BY_ALGO[key[0]]
         return SystemStyle(key[0], key[1], f"{ref.label}, N={key[1]}", ref.color, ref.marker, ref.linestyle)
