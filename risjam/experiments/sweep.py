@@ -219,7 +219,8 @@ def summarise(out: str | Path, grid_keys: Sequence[str], vary_keys: Sequence[str
         eps = read_table(gathered.test_dir / "episodes.csv", TEST_EPISODES)
         values = {k: _recorded_value(config, k) for k in keys}
         varied = [k for k in vary_keys if any(part.startswith(f"{k}=") for part in run.name.split(","))]
-        for (algo, n, seed, dur), g in eps.groupby(["algo", "n_elements", "seed", "duration_s"]):
+        algo = config["algo"]  # the algorithm: a phase_bits point is a point, not another system (td3-b1)
+        for (n, seed, dur), g in eps.groupby(["n_elements", "seed", "duration_s"]):
             rows.append({**values, "point": run.name, "varied": varied[0] if varied else "none", "algo": algo,
                          "n_elements": n, "seed": seed, "duration_s": dur,
                          "episodes": len(g), "mean_rate": g.mean_rate.mean(),
