@@ -38,6 +38,7 @@ def smoke(tmp_path_factory) -> tuple[Path, list[str]]:
     out = tmp_path_factory.mktemp("smoke")
     lines: list[str] = []
     reproduce_all(get_profile("smoke"), out, max_workers=2, echo=lines.append)
+    print(lines[-1])  # "reproduce-all finished in ... s" (shown with -s)
     return out, lines
 
 
@@ -138,7 +139,7 @@ def test_beyond_tables_written(smoke):
     assert set(map(tuple, motion[["algo", "n_elements"]].drop_duplicates().to_numpy())) == ALL
     assert set(motion.jammer_motion) == {"static", "gauss_markov", "patrol"}
     assert set(tabs["beyond_csi"].algo) == {"baseline2"} and set(tabs["beyond_ris_size"].n_elements) == {20, 40}
-    assert (motion.groupby(["algo", "jammer_motion"]).size() == get_profile("smoke").test_episodes).all()
+    assert (motion.groupby(["algo", "n_elements", "jammer_motion"]).size() == get_profile("smoke").test_episodes).all()
 
 
 def _state(out: Path) -> dict:
