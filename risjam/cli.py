@@ -353,6 +353,8 @@ def reproduce_all_cmd(
     set_: Optional[List[str]] = typer.Option(None, "--set", help=SET_HELP),
     systems: Optional[str] = typer.Option(None, "--systems",
                                           help="Subset, e.g. td3-N20,baseline1-N0 (default: all)."),
+    beyond: bool = typer.Option(True, "--beyond/--no-beyond",
+                                help="Run the beyond-the-paper experiments (Figs 12-15) on the gathered runs."),
 ) -> None:
     """Train the six systems of Fig 4 and TD3 N=20 at 1-bit phases, plan Baseline 3, fly the references, test them
     all, run the beyond-the-paper experiments, plot Figs 4-15; skips completed work (re-run = resume).
@@ -370,7 +372,7 @@ def reproduce_all_cmd(
     prof, overrides = _profile(profile, episodes, seeds), _kv(set_, "--set")
     ensure_writable_dir(out)
     reproduce_all(prof, out, executor=executor, address=address, max_workers=workers, scenario_overrides=overrides,
-                  echo=typer.echo, systems=chosen)
+                  echo=typer.echo, systems=chosen, beyond=beyond)
 
 
 @app.command("sweep")

@@ -376,6 +376,27 @@ GOAL_REACH = Table(
     "Which systems respect (1b): per system, the fraction of test episodes reaching q_F at one T.",
 )
 
+OPTIMALITY_GAP = Table(
+    "optimality_gap",
+    {
+        "system": "string",
+        "algo": "string",
+        "n_elements": "int64",
+        "duration_s": "float64",
+        "seeds": "int64",
+        "rate": "float64",  # mean rate over seeds and test episodes at the nominal jammer (bit/s/Hz)
+        "planner_rate": "float64",  # Baseline 3's mean rate on the same test episodes
+        "fraction": "float64",  # rate / planner_rate
+        "ci_lo": "float64",  # 95 % two-stage bootstrap CI of the fraction (-inf, inf for a single learned seed)
+        "ci_hi": "float64",
+        "seed_min": "float64",  # smallest / largest per-seed rate over planner_rate
+        "seed_max": "float64",
+        "reached": "float64",  # fraction of test episodes ending within the goal radius (1b)
+    },
+    ("algo", "n_elements", "duration_s"),
+    "Each system's rate at one T as a fraction of Baseline 3's (the planner), with its CI over seeds.",
+)
+
 CONVERGENCE = Table(
     "convergence",
     {

@@ -78,7 +78,8 @@ def test_seed_spread_is_mean_and_sd_over_per_seed_values(results):
 from scipy import stats as sps  # noqa: E402
 
 from risjam.experiments import claims as cl  # noqa: E402
-from risjam.schema import CLAIMS, CONVERGENCE, GOAL_REACH, TEST_EPISODES, LANDMARKS, read_table, write_table  # noqa: E402
+from risjam.schema import (CLAIMS, CONVERGENCE, GOAL_REACH, LANDMARKS, OPTIMALITY_GAP, TEST_EPISODES,  # noqa: E402
+                           read_table, write_table)
 
 
 def _term(name, values, learned=True, weight=1.0, n_boot=2000):
@@ -262,3 +263,62 @@ def test_write_and_command_line(results, tmp_path, capsys):
     assert len(a) == len(pd.read_csv(paths["claims"]))
     with pytest.raises(SystemExit):
         cl.main(["--results", str(tmp_path / "nowhere")])
+
+
+def test_optimality_gap_is_the_ratio_to_the_planner(tmp_path):
+    """The fraction is the ratio of plain means; a non-learned system flying the planner's episodes at exactly half
+    its rate has the zero-width CI [0.5, 0.5] (the episode stage is paired with the planner's); one learned seed is
+    unbounded; without the planner the table is empty."""
+    rng = np.random.default_rng(3)
+    planner = rng.uniform(4.0, 8.0, 40)
+    rows = []
+    for algo, n, seed, rate in [("baseline3", 20, 0, planner), ("straight-cophase", 20, 0, 0.5 * planner),
+                                *[("td3", 20, s, planner * f) for s, f in enumerate([0.2, 0.3, 0.25, 0.4, 0.35])],
+                                ("td3", 40, 0, 0.3 * planner)]:
+        for e, r in enumerate(rate):
+            rows.append((algo, n, seed, 30.0, -25.0, -25.0, True, e, r, r * 300, 5.0 if seed else 50.0,
+                         int(seed > 0)))
+    df = pd.DataFrame(rows, columns=list(TEST_EPISODES.columns))
+    gap = cl.optimality_gap(cl.system_scores(df, n_boot=1000)).set_index("system")
+    assert "baseline3 N=20" not in gap.index
+    assert gap.loc["straight-cophase N=20", "fraction"] == pytest.approx(0.5)
+    assert gap.loc["straight-cophase N=20", ["ci_lo", "ci_hi"]].tolist() == pytest.approx([0.5, 0.5])
+    td3 = df[(df.algo == "td3") & (df.n_elements == 20)]
+    want = td3.mean_rate.mean() / planner.mean()
+    row = gap.loc["td3 N=20"]
+    assert row.fraction == pytest.approx(want) and row.seeds == 5
+    assert row.seed_min == pytest.approx(0.2) and row.seed_max == pytest.approx(0.4)
+    assert 0.2 < row.ci_lo < want < row.ci_hi < 0.4
+    assert row.reached == pytest.approx(td3.reached.mean())
+    assert np.isinf(gap.loc["td3 N=40", "ci_lo"]) and gap.loc["td3 N=40", "fraction"] == pytest.approx(0.3)
+    assert cl.optimality_gap(cl.system_scores(df[df.algo != "baseline3"], n_boot=100)).empty
+    md = cl.claims_markdown({"claims": pd.DataFrame(columns=cl.CLAIM_COLUMNS), "goal_reach": pd.DataFrame(),
+                             "optimality_gap": gap.reset_index(), "convergence": pd.DataFrame()})
+    assert "Optimality gap" in md and "| td3 N=20 | 5 |" in md
+    read_table(write_table(gap.reset_index(), tmp_path / "gap.csv", OPTIMALITY_GAP), OPTIMALITY_GAP)
+
+
+def test_report_splice_replaces_only_the_generated_section(results, tmp_path, capsys):
+    from risjam.errors import RisjamError
+
+    report = tmp_path / "REPORT.md"
+    hand = "# Report\n\nprose before\n\n"
+    report.write_text(hand + cl.REPORT_BEGIN + "\nstale table\n" + cl.REPORT_END + "\n\nprose after\n")
+    block = cl.report_block(results, n_boot=200)
+    assert cl.VERDICT_RULE in block and "### per_duration" in block
+    cl.splice_report(report, block)
+    text = report.read_text()
+    assert text.startswith(hand + cl.REPORT_BEGIN) and text.endswith(cl.REPORT_END + "\n\nprose after\n")
+    assert "stale" not in text and cl.generated_section(report) == block.strip("\n")
+    cl.splice_report(report, block)
+    assert report.read_text() == text  # idempotent
+    bare = tmp_path / "bare.md"
+    bare.write_text("no markers\n")
+    with pytest.raises(RisjamError, match="has no generated section"):
+        cl.splice_report(bare, block)
+    assert bare.read_text() == "no markers\n"
+    cl.main(["--results", str(results), "--out", str(tmp_path / "c"), "--report", str(report)])
+    assert cl.generated_section(report) == cl.report_block(results).strip("\n")
+    with pytest.raises(SystemExit):
+        cl.main(["--results", str(results), "--out", str(tmp_path / "c"), "--report", str(bare)])
+    assert "has no generated section" in capsys.readouterr().err

@@ -237,6 +237,15 @@ def test_reproduce_all_writes_to_a_scratch_directory_unless_told(tmp_path, monke
     assert seen[-1] == Path("results")
 
 
+def test_reproduce_all_no_beyond_skips_the_extension_experiments(tmp_path):
+    out = tmp_path / "out"
+    result = invoke("reproduce-all", "--profile", "smoke", "--systems", "straight-cophase-N20", "--no-beyond",
+                    "--workers", "1", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    assert (out / "test_episodes.csv").is_file() and (out / "claims.md").is_file()
+    assert not list(out.glob("beyond_*"))
+
+
 def test_reproduce_all_refuses_a_run_made_with_another_profile(tmp_path):
     out = tmp_path / "out"
     fake_run(out / "runs", "td3", 20, profile="paper")

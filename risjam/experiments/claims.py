@@ -1,7 +1,8 @@
 """The claims of Sec. V with verdicts a reviewer can check, computed from the tidy CSVs alone.
 
 ``python -m risjam.experiments.claims [--results DIR] [--out DIR]`` reads ``DIR/{train,test_episodes,landmarks}.csv``
-and writes ``claims.csv``, ``goal_reach.csv``, ``convergence.csv`` (schemas in :mod:`risjam.schema`) and ``claims.md``
+and writes ``claims.csv``, ``goal_reach.csv``, ``optimality_gap.csv``, ``convergence.csv`` (schemas in
+:mod:`risjam.schema`) and ``claims.md``
 (the tables for ``results/REPORT.md``) to ``--out`` (default: the results directory); nothing is typed by hand.
 
 **The unit of evidence is the training seed.** A learned system's score on a claim is a per-seed number (its policy's
@@ -130,26 +131,32 @@ def contrast_stats(side_a: Sequence[Term], side_b: Sequence[Term], direction: in
     terms = [*side_a, *[Term(t.system, -t.weight, t.point, t.replicates, t.learned) for t in side_b]]
     n_boot = n_boot or min(t.replicates.shape[0] for t in terms)
     rng = np.random.default_rng([BOOT_SEED, zlib.crc32(key.encode())])
-    boot = np.zeros(n_boot)
-    unbounded = False
-    for t in terms:
-        s = t.point.size
-        reps = t.replicates[:n_boot]
-        if t.learned and s < 2:
-            unbounded = True
-            continue
-        if t.learned:
-            pick = rng.integers(0, s, size=(n_boot, s))
-            boot += t.weight * np.take_along_axis(reps, pick, axis=1).mean(axis=1)
-        else:
-            boot += t.weight * reps.mean(axis=1)
-    lo, hi = (-np.inf, np.inf) if unbounded else percentile_ci(boot)
+    boot = bootstrap_side(terms, n_boot, rng)
+    lo, hi = (-np.inf, np.inf) if boot is None else percentile_ci(boot)
     value = lambda side, f: float(sum(t.weight * f(t.point) for t in side))  # noqa: E731
     mean_a, mean_b = value(side_a, np.mean), value(side_b, np.mean)
     iqm_a, iqm_b = value(side_a, iqm), value(side_b, iqm)
     return {"mean_a": mean_a, "mean_b": mean_b, "diff": mean_a - mean_b, "ci_lo": lo, "ci_hi": hi,
             "iqm_a": iqm_a, "iqm_b": iqm_b, "iqm_diff": iqm_a - iqm_b,
             "p_improve": _p_contrast(terms, direction)}
+
+
+def bootstrap_side(terms: Sequence[Term], n_boot: int, rng: np.random.Generator) -> np.ndarray | None:
+    """Two-stage bootstrap replicates (n_boot,) of sum_k w_k mean_seeds(score_k); None when a learned term has a
+    single seed (its spread over seeds is unknown: the CI is unbounded).  Stage 1 draws each learned term's seeds
+    with replacement from ``rng``; stage 2 is in the terms' (paired) episode replicates."""
+    boot = np.zeros(n_boot)
+    for t in terms:
+        s = t.point.size
+        reps = t.replicates[:n_boot]
+        if t.learned and s < 2:
+            return None
+        if t.learned:
+            pick = rng.integers(0, s, size=(n_boot, s))
+            boot += t.weight * np.take_along_axis(reps, pick, axis=1).mean(axis=1)
+        else:
+            boot += t.weight * reps.mean(axis=1)
+    return boot
 
 
 def _p_contrast(terms: Sequence[Term], direction: int, max_combos: int = 200_000) -> float:
@@ -456,6 +463,40 @@ def goal_reach(scores: dict[str, SystemScores], duration: float = T_NOMINAL) -> 
     return pd.DataFrame(rows, columns=GOAL_REACH_COLUMNS)
 
 
+OPTIMALITY_GAP_COLUMNS = ["system", "algo", "n_elements", "duration_s", "seeds", "rate", "planner_rate", "fraction",
+                          "ci_lo", "ci_hi", "seed_min", "seed_max", "reached"]
+#: the planner every system is measured against (Baseline 3: planned with the model known, full CSI for its phases)
+PLANNER_SYSTEM = "baseline3 N=20"
+
+
+def optimality_gap(scores: dict[str, SystemScores], duration: float = T_NOMINAL,
+                   planner: str = PLANNER_SYSTEM) -> pd.DataFrame:
+    """Each system's mean rate at T as a fraction of the planner's: the ratio of the means (over seeds, then test
+    episodes), its two-stage bootstrap CI (seeds, then the test episodes, paired with the planner's: the same
+    fading draws) and the smallest / largest per-seed fraction; plus its goal-reached fraction (1b).  Empty when the
+    planner was not tested at T."""
+    if planner not in scores or not np.isclose(scores[planner].durations, duration).any():
+        return pd.DataFrame(columns=OPTIMALITY_GAP_COLUMNS)
+    p = test_term(scores[planner], "mean_rate", float(duration), [float(duration)])
+    p_boot = p.replicates.mean(axis=1)  # the planner has no training randomness: only its episodes are resampled
+    p_rate = float(p.point.mean())
+    rows = []
+    for name, sc in scores.items():
+        if name == planner or not np.isclose(sc.durations, duration).any():
+            continue
+        t = test_term(sc, "mean_rate", float(duration), [float(duration)])
+        n_boot = min(t.replicates.shape[0], p_boot.size)
+        boot = bootstrap_side([t], n_boot, np.random.default_rng([BOOT_SEED, zlib.crc32(f"gap-{name}".encode())]))
+        lo, hi = (-np.inf, np.inf) if boot is None else percentile_ci(boot / p_boot[:n_boot])
+        reached = test_term(sc, "reached", float(duration), [float(duration)]).point.mean()
+        rows.append({"system": name, "algo": sc.algo, "n_elements": sc.n_elements, "duration_s": float(duration),
+                     "seeds": int(t.point.size), "rate": float(t.point.mean()), "planner_rate": p_rate,
+                     "fraction": float(t.point.mean()) / p_rate, "ci_lo": lo, "ci_hi": hi,
+                     "seed_min": float(t.point.min()) / p_rate, "seed_max": float(t.point.max()) / p_rate,
+                     "reached": float(reached)})
+    return pd.DataFrame(rows, columns=OPTIMALITY_GAP_COLUMNS)
+
+
 def _read(results: Path) -> tuple[pd.DataFrame | None, pd.DataFrame, pd.DataFrame]:
     """train (None if absent: a results directory of references only), test episodes at the nominal jammer, all."""
     train = read_table(results / "train.csv", TRAIN) if (results / "train.csv").is_file() else None
@@ -473,7 +514,8 @@ def compute(results: str | Path, n_boot: int = N_BOOT) -> dict[str, object]:
     learned = [name for name, s in scores.items() if s.learned]
     claims = paper_claims() + (reference_claims(learned) if SYSTEM_NAMES["cophase"] in scores else [])
     table, skipped = evaluate_claims(claims, scores, conv)
-    return {"claims": table, "goal_reach": goal_reach(scores), "convergence": conv, "skipped": skipped}
+    return {"claims": table, "goal_reach": goal_reach(scores), "optimality_gap": optimality_gap(scores),
+            "convergence": conv, "skipped": skipped}
 
 
 # =====================================================================================================================
@@ -624,6 +666,18 @@ def claims_markdown(out: dict[str, object]) -> str:
         parts.append(f"### Which systems respect (1b): test episodes ending within the goal radius at T = {t:g} s\n\n"
                      + table(["system", "seeds", "episodes/seed", "fraction reached", "95 % CI", "per-seed range"],
                               rows))
+    gap: pd.DataFrame = out.get("optimality_gap", pd.DataFrame())  # type: ignore[assignment]
+    if not gap.empty:
+        rows = [[r.system, r.seeds, f"{r.rate:.3f}", f"{r.fraction:.3f}", _ci(r.ci_lo, r.ci_hi),
+                 f"{r.seed_min:.3f}–{r.seed_max:.3f}", f"{r.reached:.3f}"] for r in gap.itertuples(index=False)]
+        t, ref = gap.duration_s.iloc[0], gap.planner_rate.iloc[0]
+        parts.append(f"### Optimality gap: rate at T = {t:g} s as a fraction of Baseline 3's ({PLANNER_SYSTEM}, "
+                     f"{ref:.3f} bit/s/Hz)\n\nfraction: ratio of the means over seeds and test episodes; 95 % CI: "
+                     "two-stage bootstrap (seeds, then the test episodes paired with the planner's); per-seed range: "
+                     "each seed's rate over the planner's; reached: the fraction of test episodes ending within the "
+                     "goal radius (1b).\n\n"
+                     + table(["system", "seeds", "rate", "fraction of Baseline 3", "95 % CI", "per-seed range",
+                              "reached (1b)"], rows))
     conv: pd.DataFrame = out["convergence"]  # type: ignore[assignment]
     if not conv.empty:
         rows = []
@@ -649,9 +703,10 @@ def claims_markdown(out: dict[str, object]) -> str:
 
 
 def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = N_BOOT) -> dict[str, Path]:
-    """Compute every verdict of ``results`` and write claims.csv, goal_reach.csv, convergence.csv, claims.md."""
+    """Compute every verdict of ``results`` and write claims.csv, goal_reach.csv, optimality_gap.csv, convergence.csv
+    and claims.md."""
     from risjam.atomic import atomic_write_text
-    from risjam.schema import CLAIMS, CONVERGENCE, GOAL_REACH, write_table
+    from risjam.schema import CLAIMS, CONVERGENCE, GOAL_REACH, OPTIMALITY_GAP, write_table
 
     results = Path(results)
     out_dir = Path(out_dir) if out_dir is not None else results
@@ -659,12 +714,51 @@ def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = 
     paths = {
         "claims": write_table(tables["claims"], out_dir / "claims.csv", CLAIMS),
         "goal_reach": write_table(tables["goal_reach"], out_dir / "goal_reach.csv", GOAL_REACH),
+        "optimality_gap": write_table(tables["optimality_gap"], out_dir / "optimality_gap.csv", OPTIMALITY_GAP),
         "convergence": write_table(tables["convergence"], out_dir / "convergence.csv", CONVERGENCE),
     }
     md = out_dir / "claims.md"
     atomic_write_text(md, claims_markdown(tables))
     paths["markdown"] = md
     return paths
+
+
+#: the generated part of a report: everything between these two lines is :func:`report_block`'s output
+REPORT_BEGIN = "<!-- generated from the CSVs by `python -m risjam.experiments.claims --report`: do not edit below -->"
+REPORT_END = "<!-- end of the generated tables -->"
+
+
+def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, object] | None = None) -> str:
+    """The generated part of ``REPORT.md``: the verdict tables (:func:`claims_markdown`) and the measured tables
+    (:func:`to_markdown`), computed from the CSVs of ``results`` (``tables``: :func:`compute`'s output, if done)."""
+    verdicts = claims_markdown(tables if tables is not None else compute(results, n_boot))
+    return verdicts + "\n## Measured tables\n\n" + to_markdown(measure(results))
+
+
+def splice_report(report: str | Path, block: str) -> Path:
+    """Replace the text between :data:`REPORT_BEGIN` and :data:`REPORT_END` in ``report`` by ``block`` (atomic; the
+    hand-written rest is kept).  A report without both markers, in that order, is a RisjamError and is not touched."""
+    from risjam.atomic import atomic_write_text
+    from risjam.errors import RisjamError
+
+    report = Path(report)
+    try:
+        text = report.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise RisjamError(f"cannot read report {report}: {exc.strerror or exc}") from None
+    head, sep, rest = text.partition(REPORT_BEGIN + "\n")
+    _, sep2, tail = rest.partition(REPORT_END)
+    if not sep or not sep2:
+        raise RisjamError(f"{report} has no generated section: it needs the line {REPORT_BEGIN!r} and, after it, "
+                          f"{REPORT_END!r}")
+    atomic_write_text(report, head + sep + "\n" + block.strip("\n") + "\n\n" + REPORT_END + tail)
+    return report
+
+
+def generated_section(report: str | Path) -> str:
+    """The generated text of a report as :func:`splice_report` wrote it (for checking it against the CSVs)."""
+    text = Path(report).read_text(encoding="utf-8")
+    return text.partition(REPORT_BEGIN + "\n")[2].partition(REPORT_END)[0].strip("\n")
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -674,12 +768,16 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--out", default=None, help="where to write claims.csv, goal_reach.csv, convergence.csv, "
                         "claims.md (default: the results directory)")
     parser.add_argument("--tables", action="store_true", help="also print the descriptive tables (per T, trends...)")
+    parser.add_argument("--report", default=None, help="also rewrite the generated section of this report (e.g. "
+                        "results/REPORT.md) with the verdict and measured tables")
     args = parser.parse_args(argv)
     results = Path(args.results or args.results_pos or "results")
     from risjam.errors import RisjamError
 
     try:
         paths = write(results, args.out)
+        if args.report:
+            splice_report(args.report, report_block(results))
     except RisjamError as exc:
         print(f"risjam: error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -27,8 +27,9 @@ _RATE = "Data rate (bit/s/Hz)\n(mean ± 95% bootstrap CI)"
 _DIST = "Finishing distance (m)\n(mean ± 95% bootstrap CI)"
 _LABELS = {"straight": "straight flight, θ = 0", "straight-cophase": "straight flight, co-phased",
            "straight-dinkelbach": "straight flight + Dinkelbach (full CSI)"}
-_REF_STYLE = {"straight": ("#8c564b", "o", ":"), "straight-cophase": ("#17becf", "s", "--"),
-              "straight-dinkelbach": ("#bcbd22", "D", "-."), "baseline2": ("#2ca02c", "^", "-")}
+# colours from the one style table (risjam.figures.style), so a reference looks the same in every figure
+_REF_STYLE = {algo: (system_style(algo, 20).color, system_style(algo, 20).marker, ls) for algo, ls in
+              (("straight", ":"), ("straight-cophase", "--"), ("straight-dinkelbach", "-."), ("baseline2", "-"))}
 
 
 def pick_duration(df: pd.DataFrame, duration_s: float | None = None) -> float:
