@@ -414,3 +414,100 @@ CONVERGENCE = Table(
     ("algo", "n_elements", "seed"),
     "Per-seed convergence statistics of the training curves (risjam.figures.data.convergence_stats).",
 )
+
+# --- beyond-the-paper findings of risjam.experiments.findings (findings_*.csv): the REPORT's "Beyond the paper" ---
+# CIs: 95 % two-stage bootstrap (training seeds, then paired test episodes); -inf/inf: a learned system with one seed
+_FINDINGS_SYSTEM = {"system": "string", "algo": "string", "n_elements": "int64"}  # "td3 N=20", td3, 20
+FINDINGS_CSI = Table(
+    "findings_csi",
+    {
+        **_FINDINGS_SYSTEM,  # Baseline 2
+        "impairment": "string",  # nmse_db | delay_slots
+        "free_system": "string",  # the CSI-free system of test_episodes ("td3 N=40", "straight-cophase N=20")
+        "free_algo": "string",
+        "free_n_elements": "int64",
+        "duration_s": "float64",
+        "seeds": "int64",  # Baseline 2's training seeds
+        "free_seeds": "int64",
+        "episodes": "int64",  # test episodes common to both (paired)
+        "grid_lo": "float64",  # best CSI of the grid (smallest level)
+        "grid_hi": "float64",  # worst CSI of the grid
+        "best_rate": "float64",  # Baseline 2's mean rate at grid_lo
+        "free_rate": "float64",  # the CSI-free system's mean rate (nominal jammer)
+        "crossover": "float64",  # where Baseline 2's curve falls to free_rate (-inf: at grid_lo already; inf: never)
+        "ci_lo": "float64",  # order statistics of the replicates; -inf / inf: outside the grid (or single_seed)
+        "ci_hi": "float64",
+        "below_at_best": "bool",  # best_rate <= free_rate
+        "frac_below_at_best": "float64",  # fraction of replicates already below at grid_lo
+        "frac_no_crossover": "float64",  # fraction of replicates never below within the grid
+        "single_seed": "bool",  # a learned system has one seed: the CI is unbounded
+    },
+    ("algo", "n_elements", "impairment", "free_algo", "free_n_elements"),
+    "Where a CSI-free system's rate overtakes Baseline 2's under imperfect / outdated CSI (Fig 12).",
+)
+
+FINDINGS_PHASE_BITS = Table(
+    "findings_phase_bits",
+    {
+        **_FINDINGS_SYSTEM,
+        "trained_phase_bits": "int64",  # b the policy was trained with (0 = continuous)
+        "phase_bits": "int64",  # b of the test
+        "reference": "string",  # "same policy, continuous phases" or the continuous-trained system at the same b
+        "duration_s": "float64",
+        "seeds": "int64",
+        "reference_seeds": "int64",
+        "episodes": "int64",
+        "rate": "float64",  # mean rate at phase_bits
+        "reference_rate": "float64",
+        "diff": "float64",  # rate - reference_rate (paired per seed and episode for the same policy)
+        "ci_lo": "float64",
+        "ci_hi": "float64",
+    },
+    ("algo", "n_elements", "trained_phase_bits", "phase_bits", "reference"),
+    "Rate lost with b-bit RIS phases, and recovered by training with them (Fig 13).",
+)
+
+FINDINGS_JAMMER_MOTION = Table(
+    "findings_jammer_motion",
+    {
+        **_FINDINGS_SYSTEM,
+        "jammer_motion": "string",  # gauss_markov | patrol
+        "jammer_speed_mps": "float64",
+        "jammer_memory": "float64",
+        "jammer_patrol_radius_m": "float64",
+        "metric": "string",  # mean_rate | final_distance
+        "duration_s": "float64",
+        "seeds": "int64",
+        "episodes": "int64",
+        "static": "float64",  # mean of the metric against the static jammer
+        "moving": "float64",
+        "diff": "float64",  # moving - static, paired per seed and episode
+        "ci_lo": "float64",
+        "ci_hi": "float64",
+    },
+    ("algo", "n_elements", "jammer_motion", "jammer_speed_mps", "jammer_memory", "jammer_patrol_radius_m", "metric"),
+    "Change of rate and finishing distance against a moving jammer (Fig 14).",
+)
+
+FINDINGS_RIS_SIZE = Table(
+    "findings_ris_size",
+    {
+        "algo": "string",  # the phase setting (straight = theta 0, straight-cophase, straight-dinkelbach, baseline2)
+        "flight": "string",  # straight | baseline2-N<n> (Baseline 2's trained flight, replayed)
+        "n_elements": "int64",
+        "n_x": "int64",
+        "n_y": "int64",
+        "quantity": "string",  # rate | gain over straight (minus theta = 0 on the same flight and episodes)
+        "duration_s": "float64",
+        "seeds": "int64",
+        "episodes": "int64",
+        "value": "float64",  # bit/s/Hz
+        "ci_lo": "float64",
+        "ci_hi": "float64",
+        "excludes_zero": "bool",  # the CI excludes 0
+    },
+    ("algo", "flight", "n_x", "n_y", "quantity"),
+    "Rate per RIS size along a fixed flight, and the gain of setting the phases over theta = 0 (Fig 15).",
+)
+
+FINDINGS_TABLES = {t.name: t for t in (FINDINGS_CSI, FINDINGS_PHASE_BITS, FINDINGS_JAMMER_MOTION, FINDINGS_RIS_SIZE)}

@@ -1,9 +1,10 @@
 """The claims of Sec. V with verdicts a reviewer can check, computed from the tidy CSVs alone.
 
 ``python -m risjam.experiments.claims [--results DIR] [--out DIR]`` reads ``DIR/{train,test_episodes,landmarks}.csv``
-and writes ``claims.csv``, ``goal_reach.csv``, ``optimality_gap.csv``, ``convergence.csv`` (schemas in
-:mod:`risjam.schema`) and ``claims.md``
-(the tables for ``results/REPORT.md``) to ``--out`` (default: the results directory); nothing is typed by hand.
+and writes ``claims.csv``, ``goal_reach.csv``, ``optimality_gap.csv``, ``convergence.csv``, the ``findings_*.csv`` of
+the beyond-the-paper experiments that were run (:mod:`risjam.experiments.findings`; schemas in :mod:`risjam.schema`)
+and ``claims.md`` (the tables for ``results/REPORT.md``) to ``--out`` (default: the results directory); nothing is
+typed by hand.
 
 **The unit of evidence is the training seed.** A learned system's score on a claim is a per-seed number (its policy's
 mean test metric over the test episodes at the nominal jammer, the slope of that over T, or a statistic of its training
@@ -703,8 +704,8 @@ def claims_markdown(out: dict[str, object]) -> str:
 
 
 def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = N_BOOT) -> dict[str, Path]:
-    """Compute every verdict of ``results`` and write claims.csv, goal_reach.csv, optimality_gap.csv, convergence.csv
-    and claims.md."""
+    """Compute every verdict of ``results`` and write claims.csv, goal_reach.csv, optimality_gap.csv, convergence.csv,
+    the findings_*.csv of the beyond experiments that were run (``risjam.experiments.findings``) and claims.md."""
     from risjam.atomic import atomic_write_text
     from risjam.schema import CLAIMS, CONVERGENCE, GOAL_REACH, OPTIMALITY_GAP, write_table
 
@@ -717,6 +718,12 @@ def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = 
         "optimality_gap": write_table(tables["optimality_gap"], out_dir / "optimality_gap.csv", OPTIMALITY_GAP),
         "convergence": write_table(tables["convergence"], out_dir / "convergence.csv", CONVERGENCE),
     }
+    from risjam.experiments.findings import compute as compute_findings
+    from risjam.schema import FINDINGS_TABLES
+
+    for name, df in compute_findings(results, n_boot).items():  # only for the beyond experiments that were run
+        if df is not None:
+            paths[name] = write_table(df, out_dir / f"{name}.csv", FINDINGS_TABLES[name])
     md = out_dir / "claims.md"
     atomic_write_text(md, claims_markdown(tables))
     paths["markdown"] = md
@@ -729,10 +736,14 @@ REPORT_END = "<!-- end of the generated tables -->"
 
 
 def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, object] | None = None) -> str:
-    """The generated part of ``REPORT.md``: the verdict tables (:func:`claims_markdown`) and the measured tables
+    """The generated part of ``REPORT.md``: the verdict tables (:func:`claims_markdown`), the beyond-the-paper
+    findings (``findings.findings_markdown``; a "not run" line per absent ``beyond_*.csv``) and the measured tables
     (:func:`to_markdown`), computed from the CSVs of ``results`` (``tables``: :func:`compute`'s output, if done)."""
+    from risjam.experiments.findings import findings_markdown
+
     verdicts = claims_markdown(tables if tables is not None else compute(results, n_boot))
-    return verdicts + "\n## Measured tables\n\n" + to_markdown(measure(results))
+    return (verdicts + "\n## Beyond the paper\n\n" + findings_markdown(results, n_boot)
+            + "\n## Measured tables\n\n" + to_markdown(measure(results)))
 
 
 def splice_report(report: str | Path, block: str) -> Path:
