@@ -73,13 +73,23 @@ def test_readme_pandas_snippet_gives_the_report_numbers(monkeypatch):
     at = raw[(raw.jammer_x == jam.x) & (raw.jammer_y == jam.y) & (raw.duration_s == 30)]
     plain = at.groupby(["algo", "n_elements"]).mean_rate.mean()
     assert np.allclose(got.sort_index().to_numpy(), plain.sort_index().to_numpy(), rtol=0, atol=1e-12)
-    # the numbers of REPORT.md's per-duration table ("| td3 N=20 | 30.000 | 3.565 | ...")
+    # the numbers of REPORT.md's per-duration table ("| td3 N=20 | 30.000 | 1.452 | ..."): every system, once
     report = (ROOT / "results" / "REPORT.md").read_text()
     quoted = {(a, int(n)): float(v) for a, n, v in
-              re.findall(r"^\| (\w+) N=(\d+) \| 30\.000 \| (\d+\.\d{3}) \|", report, flags=re.M)}
-    assert {("td3", 20), ("td3", 40), ("ddpg", 20), ("baseline1", 0)} <= set(quoted)
+              re.findall(r"^\| ([\w-]+) N=(\d+) \| 30\.000 \| (\d+\.\d{3}) \|", report, flags=re.M)}
+    assert set(quoted) == set(got.index) and ("td3", 20) in quoted
     for key, value in quoted.items():
         assert round(float(got[key]), 3) == value, key
+
+
+def test_report_tables_are_generated_from_the_committed_csvs():
+    """Nothing in the REPORT's verdict and measured tables is typed by hand: its generated section is what
+    ``python -m risjam.experiments.claims --report`` computes from the committed CSVs now."""
+    from risjam.experiments.claims import generated_section, report_block
+
+    results = ROOT / "results"
+    assert generated_section(results / "REPORT.md") == report_block(results).strip("\n")
+    assert (results / "claims.md").read_text() in report_block(results)
 
 
 # ---------------------------------------------------------------------------------------- README schema tables
