@@ -162,6 +162,24 @@ def _write(rows: list[pd.DataFrame], out: str | Path, table: Table, meta: Mappin
     return path
 
 
+def _fly_each(runs: Sequence[Run], settings: Sequence[Any], scenario_of: Callable[[Run, Any], Scenario],
+              columns_of: Callable[[Run, Any, Scenario], Mapping[str, Any]], episodes: int,
+              duration_s: float) -> list[pd.DataFrame]:
+    """Every run flown (its own flight policy, the standard simulator) under the scenario of every setting, one rows
+    frame per (run, setting) with the setting's ``columns_of``.  All scenarios are built first, so a bad setting is an
+    error before any rollout."""
+    scenarios = {(r.path, s): scenario_of(r, s) for r in runs for s in settings}
+    rows = []
+    for run in runs:
+        for setting in settings:
+            sc = scenarios[(run.path, setting)]
+            policy = _flight_policy(run, sc)
+            per = fly(policy, _standard_sim(run.algo, sc), episodes)
+            rows.append(_rows(policy.seeds, per, algo=run.system, n_elements=run.n_elements, duration_s=duration_s,
+                              **columns_of(run, setting, sc)))
+    return rows
+
+
 def _check_common(episodes: int, duration_s: float) -> None:
     if not isinstance(episodes, (int, np.integer)) or episodes <= 0:
         raise RisjamError(f"episodes must be a positive integer, got {episodes!r}")
@@ -271,16 +289,9 @@ def run_phase_bits(source, out: str | Path, bits: Sequence[int] = PHASE_BITS, ep
     runs = [r for r in find_runs(source) if r.n_elements > 0]
     if not runs:
         raise RisjamError(f"{source}: no complete run of a system with a RIS")
-    scenarios = {(r.path, b): scenario_for_test(r.scenario, duration_s).replace(phase_bits=b)
-                 for r in runs for b in bits}  # validates every b before any rollout
-    rows = []
-    for run in runs:
-        for b in bits:
-            sc = scenarios[(run.path, b)]
-            policy = _flight_policy(run, sc)
-            per = fly(policy, _standard_sim(run.algo, sc), episodes)
-            rows.append(_rows(policy.seeds, per, algo=run.system, n_elements=run.n_elements,
-                              trained_phase_bits=run.scenario.phase_bits, phase_bits=int(b), duration_s=duration_s))
+    rows = _fly_each(runs, bits, lambda r, b: scenario_for_test(r.scenario, duration_s).replace(phase_bits=b),
+                     lambda r, b, sc: {"trained_phase_bits": r.scenario.phase_bits, "phase_bits": int(b)},
+                     episodes, duration_s)
     meta = {"runs": [str(r.path) for r in runs], "bits": list(map(int, bits)), "episodes": episodes,
             "duration_s": duration_s}
     return _write(rows, out, BEYOND_PHASE_BITS, meta, t0, cpu0, inputs)
@@ -303,17 +314,12 @@ def run_jammer_motion(source, out: str | Path, motions: Sequence[str] = MOTIONS,
     runs = find_runs(source)
     if not runs:
         raise RisjamError(f"{source}: no complete run to test")
-    scenarios = {(r.path, m): scenario_for_test(r.scenario, duration_s).replace(jammer_motion=m, **params)
-                 for r in runs for m in motions}  # validates every value before any rollout
-    rows = []
-    for run in runs:
-        for m in motions:
-            sc = scenarios[(run.path, m)]
-            policy = _flight_policy(run, sc)
-            per = fly(policy, _standard_sim(run.algo, sc), episodes)
-            rows.append(_rows(policy.seeds, per, algo=run.system, n_elements=run.n_elements, duration_s=duration_s,
-                              jammer_motion=m, jammer_speed_mps=sc.jammer_speed_mps, jammer_memory=sc.jammer_memory,
-                              jammer_patrol_radius_m=sc.jammer_patrol_radius_m))
+    rows = _fly_each(runs, motions,
+                     lambda r, m: scenario_for_test(r.scenario, duration_s).replace(jammer_motion=m, **params),
+                     lambda r, m, sc: {"jammer_motion": m, "jammer_speed_mps": sc.jammer_speed_mps,
+                                       "jammer_memory": sc.jammer_memory,
+                                       "jammer_patrol_radius_m": sc.jammer_patrol_radius_m},
+                     episodes, duration_s)
     meta = {"runs": [str(r.path) for r in runs], "motions": list(motions), "overrides": params,
             "episodes": episodes, "duration_s": duration_s}
     return _write(rows, out, BEYOND_JAMMER_MOTION, meta, t0, cpu0, inputs)
