@@ -688,13 +688,13 @@ def claims_markdown(out: dict[str, object]) -> str:
             sd = lambda x: f" ± {x.std(ddof=1):.0f}" if len(x) > 1 else ""  # noqa: E731
             rows.append([label, len(g), int(g.episodes.iloc[0]), int(g.window.iloc[0]),
                          f"{mx.median():.0f} [{mx.min()}–{mx.max()}]", PAPER_MAX_EPISODE.get(label, "–"),
-                         f"{c95.mean():.0f}{sd(c95)} [{c95.min()}–{c95.max()}]",
+                         f"{c95.median():.0f} [{c95.min()}–{c95.max()}]; {c95.mean():.0f}{sd(c95)}",
                          f"{g.final_level.mean():.1f}{sd(g.final_level)}",
                          int((g.final_level <= g.initial_level).sum())])
         parts.append("### Convergence per seed (Fig 4)\n\nmax-reward episode: the paper's statistic (episode of the "
                      "largest per-episode reward), median [range] over seeds; 95 %-rise episode: first episode at which "
                      "the trailing mean over w episodes has covered 95 % of the rise from its first-w to its last-w "
-                     "level, mean ± sd [range] over seeds; final level: mean reward of the last w episodes; "
+                     "level, median [range]; mean ± sd over seeds (Fig 4's panels give the medians); final level: mean reward of the last w episodes; "
                      "no rise: seeds whose last-w level is not above their first-w level (their 95 %-rise episode "
                      "is w by definition). A curve that peaks and collapses reaches 95 % of its (low) final level "
                      "early: read the 95 %-rise episode together with the final level.\n\n" +

@@ -57,10 +57,20 @@ def _metric_vs_duration(
         durations = sorted(df["duration_s"].unique())
         ax.set_xticks(durations)
         ax.set_xticklabels([f"{d:g}" for d in durations])
-        n = df.groupby(["algo", "n_elements", "duration_s"]).size()
         fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2, frameon=False,
-                   title=f"{int(n.median())} test runs per point" if len(n) else None)
+                   title=_sample_note(df))
     return fig
+
+
+def _sample_note(df: pd.DataFrame) -> str | None:
+    """What a point averages: test episodes per seed (median over points) and the learned systems' seed counts."""
+    if len(df) == 0:
+        return None
+    per_seed = df.groupby(["algo", "n_elements", "duration_s", "seed"]).size()
+    seeds = df.groupby(["algo", "n_elements"])["seed"].nunique()
+    note = f"{int(per_seed.median())} test episodes per seed and point"
+    many = sorted(set(int(v) for v in seeds if v > 1))
+    return note + (f"; {'/'.join(map(str, many))} training seeds per learned system" if many else "")
 
 
 def fig7(test_episodes: pd.DataFrame, jammer: Sequence[float] | None = None, spread: Spread = "ci") -> Figure:
