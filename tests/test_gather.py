@@ -295,3 +295,27 @@ def test_add_nominal_rewrites_old_tables_with_only_the_new_column(tmp_path):
         else:
             assert path.read_bytes() == old, path  # tables that have the column are left alone
     assert new.is_dir() and G.add_nominal(tmp_path / "res") == []
+
+
+# ---------------------------------------------------------------------------------------------------- provenance
+def test_git_commit_never_takes_the_index_lock(monkeypatch):
+    """Every git call of the provenance runs with GIT_OPTIONAL_LOCKS=0 (a status then never writes the index, so a
+    run cannot collide with the user's git work, nor leave index.lock when stopped); the sha is git's own."""
+    import subprocess
+
+    from risjam.experiments import rundir
+
+    calls = []
+    real = subprocess.run
+
+    def spy(cmd, **kw):
+        calls.append((cmd, kw.get("env", {}).get("GIT_OPTIONAL_LOCKS")))
+        return real(cmd, **kw)
+
+    monkeypatch.setattr(rundir.subprocess, "run", spy)
+    got = rundir.git_commit()
+    assert calls and all(lock == "0" for _, lock in calls)
+    root = Path(rundir.__file__).resolve().parents[2]
+    head = real(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True)
+    if head.returncode == 0:  # inside a checkout (CI clones it)
+        assert got.removesuffix("-dirty") == head.stdout.strip()

@@ -7,6 +7,7 @@ A run directory is complete iff its ``DONE`` marker exists; it is written last, 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -19,14 +20,19 @@ DONE = "DONE"
 
 
 def git_commit() -> str | None:
-    """The source tree's commit (with ``-dirty`` if modified), or None outside a git checkout."""
+    """The source tree's commit (with ``-dirty`` if modified), or None outside a git checkout.
+
+    ``git status`` runs with ``GIT_OPTIONAL_LOCKS=0``: it then never writes the index, so a run started next to the
+    user's own git work cannot collide with it, and a status stopped by the timeout leaves no ``index.lock``."""
     root = Path(risjam.__file__).resolve().parent.parent
+    env = {**os.environ, "GIT_OPTIONAL_LOCKS": "0"}
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5)
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=30,
+                             env=env)
         if sha.returncode != 0:
             return None
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=5).stdout.strip()
+                               capture_output=True, text=True, timeout=30, env=env).stdout.strip()
         return sha.stdout.strip() + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return None
