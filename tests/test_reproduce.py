@@ -36,6 +36,9 @@ ALL = TRAINED | set(REFERENCE_SYSTEMS) | set(PLANNED_SYSTEMS)
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory) -> tuple[Path, list[str]]:
     out = tmp_path_factory.mktemp("smoke")
+    from risjam.experiments.claims import REPORT_BEGIN, REPORT_END
+
+    (out / "REPORT.md").write_text(f"# hand-written\n\n{REPORT_BEGIN}\nstale\n{REPORT_END}\n\nmore prose\n")
     lines: list[str] = []
     reproduce_all(get_profile("smoke"), out, max_workers=2, echo=lines.append)
     print(lines[-1])  # "reproduce-all finished in ... s" (shown with -s)
@@ -101,6 +104,23 @@ def test_claims_tables_written(smoke):
     assert set(claims.verdict) <= {"Reproduced", "Contradicted", "Inconclusive", "Better", "Worse"}
     assert (claims[claims.group == "paper"].verdict == "Inconclusive").all()  # smoke trains one seed
     assert "Verdict rule" in (out / "claims.md").read_text()
+
+
+def test_report_section_regenerated_and_prose_kept(smoke):
+    """reproduce-all rewrites a report's generated section from the gathered CSVs (verdicts, optimality gap to the
+    planner, the beyond-the-paper findings) and keeps the hand-written text around it."""
+    from risjam.experiments.claims import generated_section, report_block
+    from risjam.schema import FINDINGS_TABLES, OPTIMALITY_GAP
+
+    out, _ = smoke
+    text = (out / "REPORT.md").read_text()
+    assert text.startswith("# hand-written\n") and text.endswith("more prose\n") and "stale" not in text
+    assert generated_section(out / "REPORT.md") == report_block(out).strip("\n")
+    gap = read_table(out / "optimality_gap.csv", OPTIMALITY_GAP)
+    assert "baseline3" not in set(gap.algo) and len(gap) == len(SYSTEMS) - 1
+    assert "## Beyond the paper" in text and "Not run" not in text  # all four experiments ran in smoke
+    for table in FINDINGS_TABLES.values():
+        read_table(out / f"{table.name}.csv", table)
 
 
 def test_all_figures_rendered_nonblank(smoke):
