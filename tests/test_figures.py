@@ -200,8 +200,15 @@ def test_references_are_their_own_labelled_systems(tables):
     f6 = figures.fig6(steps, tables["landmarks"])
     labels = [t.get_text() for t in f6.legends[0].get_texts()]
     assert set(REFERENCE_LABELS.values()) <= set(labels)
-    assert len(f6.axes[1].lines) == 10
-    assert len(figures.fig5(steps, tables["landmarks"]).axes[0].lines) == 10 + 5
+    # one line per system and seed (each seed's first episode at T = 30 s and the nominal jammer), plain pandas
+    jam = tables["landmarks"].set_index("name").loc["jammer"]
+    t = 30.0 if (steps.duration_s == 30.0).any() else steps.duration_s.max()
+    at = steps[(steps.duration_s == t) & (steps.jammer_x == jam.x) & (steps.jammer_y == jam.y)]
+    lines = at.groupby(["algo", "n_elements", "seed"]).ngroups
+    assert lines > at.groupby(["algo", "n_elements"]).ngroups  # the fixture has several seeds
+    assert len(f6.axes[1].lines) == lines
+    assert len(figures.fig5(steps, tables["landmarks"]).axes[0].lines) == lines + 5
+    assert any("more seed" in lab for lab in labels)
     # a reference on another RIS size keeps its look and says its N
     s40, s20 = system_style("straight-cophase", 40), system_style("straight-cophase", 20)
     assert s40.label == "Straight + co-phased RIS, N=40" and s40.color == s20.color
@@ -212,12 +219,17 @@ def test_references_are_their_own_labelled_systems(tables):
 def test_trajectory_figures(tables):
     f5 = figures.fig5(tables["test_steps"], tables["landmarks"])
     assert len(f5.axes) == 1 and f5.axes[0].name == "3d"
-    assert len(f5.axes[0].lines) == 6 + 5  # one trajectory per system + 5 landmarks
+    seeds = tables["test_steps"].groupby(["algo", "n_elements"]).seed.nunique()
+    n_lines = int(seeds.sum())  # the first test episode of every seed of every system
+    assert len(seeds) == 6 and n_lines > 6
+    assert len(f5.axes[0].lines) == n_lines + 5  # + 5 landmarks
     f6 = figures.fig6(tables["test_steps"], tables["landmarks"])
     assert len(f6.axes) == 2
-    assert len(f6.axes[0].lines) == 6 + 5 and len(f6.axes[1].lines) == 6
-    # representative episode: T = 30 s, seed 0, episode 0 -> 30 slots of 1 s
+    assert len(f6.axes[0].lines) == n_lines + 5 and len(f6.axes[1].lines) == n_lines
+    # T = 30 s, episode 0 of each seed -> 30 slots of 1 s; the first seed drawn full, the others light
     assert all(len(line.get_xdata()) == 30 for line in f6.axes[1].lines)
+    widths = sorted({line.get_linewidth() for line in f6.axes[1].lines})
+    assert len(widths) == 2 and sum(line.get_linewidth() == widths[-1] for line in f6.axes[1].lines) == 6
 
 
 def test_metric_figures_one_errorbar_per_system(tables):
@@ -316,7 +328,8 @@ def test_statistics_helpers():
 def test_missing_and_extra_systems(tables):
     steps = _drop(tables["test_steps"], ("baseline2", 20))
     f6 = figures.fig6(steps, tables["landmarks"])
-    assert len(f6.axes[1].lines) == 5
+    assert len(f6.axes[1].lines) == steps.groupby(["algo", "n_elements", "seed"]).ngroups  # a line per system, seed
+    assert steps.groupby(["algo", "n_elements"]).ngroups == 5
     assert "Baseline 2 (N=20, full CSI)" not in [t.get_text() for t in f6.legends[0].get_texts()]
     extra = tables["test_episodes"][tables["test_episodes"]["algo"] == "td3"].copy()
     extra["n_elements"] = extra["n_elements"] + 60  # N=80 / N=100: not a paper system, still plotted
@@ -386,11 +399,12 @@ def test_test_metric_ci_is_two_stage_over_seeds():
 def test_identical_paths_are_labelled(tables):
     steps = tables["test_steps"]
     base = steps[(steps["algo"] == "td3") & (steps["n_elements"] == 20)]
-    same = [base.assign(algo=a) for a in ("straight", "straight-cophase")]
+    same = [base[base.seed == base.seed.min()].assign(algo=a) for a in ("straight", "straight-cophase")]
     f6 = figures.fig6(pd.concat([steps, *same], ignore_index=True), tables["landmarks"])
     labels = [t.get_text() for t in f6.legends[0].get_texts()]
     assert "Straight, θ=0 (same path)" in labels and "Straight + co-phased RIS (same path)" in labels
-    assert "TD3, N=20" in labels  # the first of the identical paths keeps its plain label
+    # the first of the identical paths keeps its plain label (plus which of its seeds is the full line)
+    assert "TD3, N=20 (seed 0; light: 1 more seed)" in labels
 
 
 def test_trajectory_figures_draw_the_ground(tables):

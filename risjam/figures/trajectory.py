@@ -35,29 +35,50 @@ LANDMARK_STYLE = {
 }
 
 
-def representative_episodes(
+def seed_episodes(
     test_steps: pd.DataFrame, landmarks: pd.DataFrame | None, duration_s: float | None = None
-) -> tuple[float, dict[tuple[str, int], pd.DataFrame]]:
-    """One trajectory per system: at T = ``duration_s`` (default 30 s if present, else the largest T), the nominal
-    jammer (:func:`~risjam.figures.data.nominal_rows`, given the landmarks' jammer), the first seed and its first
-    episode.
+) -> tuple[float, dict[tuple[str, int], dict[int, pd.DataFrame]]]:
+    """Every seed's first test episode per system: at T = ``duration_s`` (default 30 s if present, else the largest
+    T) and the nominal jammer (:func:`~risjam.figures.data.nominal_rows`, given the landmarks' jammer).
 
-    Returns the duration used and ``{system: rows sorted by t}``; systems without such rows are skipped.
+    Returns the duration used and ``{system: {seed: rows sorted by t}}`` (seeds ascending); systems without such rows
+    are skipped.
     """
     if duration_s is None:
         durations = sorted(test_steps["duration_s"].unique())
         duration_s = NOMINAL_T if len(at_duration(test_steps, NOMINAL_T)) else float(durations[-1])
     jam = landmark_jammer(landmarks)
-    out: dict[tuple[str, int], pd.DataFrame] = {}
+    out: dict[tuple[str, int], dict[int, pd.DataFrame]] = {}
     for key in systems(test_steps):
         sub = at_duration(rows_of(test_steps, key), duration_s)
         if len(sub) == 0:
             continue
         sub = nominal_rows(sub, jam)
-        sub = sub[sub["seed"] == sub["seed"].min()]
-        sub = sub[sub["episode"] == sub["episode"].min()]
-        out[key] = sub.sort_values("t")
+        per_seed = {}
+        for seed, g in sorted(sub.groupby("seed"), key=lambda kv: kv[0]):
+            per_seed[int(seed)] = g[g["episode"] == g["episode"].min()].sort_values("t")
+        if per_seed:
+            out[key] = per_seed
     return float(duration_s), out
+
+
+def representative_episodes(
+    test_steps: pd.DataFrame, landmarks: pd.DataFrame | None, duration_s: float | None = None
+) -> tuple[float, dict[tuple[str, int], pd.DataFrame]]:
+    """One trajectory per system (:func:`seed_episodes`' first seed): ``(duration used, {system: rows by t})``."""
+    t_used, per_seed = seed_episodes(test_steps, landmarks, duration_s)
+    return t_used, {key: next(iter(seeds.values())) for key, seeds in per_seed.items()}
+
+
+def _other_seeds(per_seed: dict[int, pd.DataFrame]) -> list[pd.DataFrame]:
+    return list(per_seed.values())[1:]
+
+
+def _seed_note(per_seed: dict[int, pd.DataFrame]) -> str:
+    """Legend suffix of a system with several seeds: which seed is the full line."""
+    seeds = list(per_seed)
+    more = len(seeds) - 1
+    return f" (seed {seeds[0]}; light: {more} more seed{'s' if more > 1 else ''})" if more else ""
 
 
 def path_labels(trajs: dict[tuple[str, int], pd.DataFrame]) -> dict[tuple[str, int], str]:
@@ -92,23 +113,27 @@ def ground_level(landmarks: pd.DataFrame) -> float | None:
 def _trajectories(test_steps: pd.DataFrame, landmarks: pd.DataFrame, fig: str, duration_s: float | None):
     require(test_steps, fig, "test_steps")
     require(landmarks, fig, "landmarks")
-    t_used, trajs = representative_episodes(test_steps, landmarks, duration_s)
-    if not trajs:
+    t_used, per_seed = seed_episodes(test_steps, landmarks, duration_s)
+    if not per_seed:
         raise RisjamError(f"{fig}: no test_steps rows at T={t_used:g} s")
-    return t_used, trajs
+    return t_used, {key: next(iter(seeds.values())) for key, seeds in per_seed.items()}, per_seed
 
 
 def fig5(test_steps: pd.DataFrame, landmarks: pd.DataFrame, duration_s: float | None = None) -> Figure:
-    """Fig. 5: 3D UAV trajectory per system (one representative test episode, T = 30 s) with the landmarks:
+    """Fig. 5: 3D UAV trajectory per system (the first test episode of the first seed, T = 30 s; a learned system's
+    other seeds as light lines) with the landmarks:
     green/red dots start/destination, orange/yellow triangles BS/jammer, blue square RIS reference point."""
-    t_used, trajs = _trajectories(test_steps, landmarks, "fig5", duration_s)
+    t_used, trajs, per_seed = _trajectories(test_steps, landmarks, "fig5", duration_s)
     with style():
         fig = new_figure(COLUMN_W, 3.3)
         ax = fig.add_subplot(projection="3d")
         labels = path_labels(trajs)
         for key, tr in trajs.items():
             s = system_style(*key)
-            ax.plot(tr["x"], tr["y"], tr["z"], color=s.color, ls=s.linestyle, lw=1.1, label=labels[key])
+            ax.plot(tr["x"], tr["y"], tr["z"], color=s.color, ls=s.linestyle, lw=1.1,
+                    label=labels[key] + _seed_note(per_seed[key]))
+            for other in _other_seeds(per_seed[key]):
+                ax.plot(other["x"], other["y"], other["z"], color=s.color, ls=s.linestyle, lw=0.5, alpha=0.4)
         _landmarks(ax, landmarks, "xyz")
         z0 = ground_level(landmarks)
         if z0 is not None:  # the ground plane z = z_min under the flights
@@ -134,15 +159,19 @@ def fig5(test_steps: pd.DataFrame, landmarks: pd.DataFrame, duration_s: float | 
 def fig6(test_steps: pd.DataFrame, landmarks: pd.DataFrame, duration_s: float | None = None) -> Figure:
     """Fig. 6: (a) the trajectories of Fig. 5 projected on the x-y plane with the same landmarks, (b) altitude z
     over time t."""
-    t_used, trajs = _trajectories(test_steps, landmarks, "fig6", duration_s)
+    t_used, trajs, per_seed = _trajectories(test_steps, landmarks, "fig6", duration_s)
     with style():
         fig = new_figure(COLUMN_W, 5.0)
         ax_xy, ax_z = fig.subplots(2, 1, height_ratios=[1.35, 1])
         labels = path_labels(trajs)
         for key, tr in trajs.items():
             s = system_style(*key)
-            ax_xy.plot(tr["x"], tr["y"], color=s.color, ls=s.linestyle, lw=1.1, label=labels[key])
-            ax_z.plot(tr["t"], tr["z"], color=s.color, ls=s.linestyle, lw=1.1, label=labels[key])
+            label = labels[key] + _seed_note(per_seed[key])
+            ax_xy.plot(tr["x"], tr["y"], color=s.color, ls=s.linestyle, lw=1.1, label=label)
+            ax_z.plot(tr["t"], tr["z"], color=s.color, ls=s.linestyle, lw=1.1, label=label)
+            for other in _other_seeds(per_seed[key]):
+                ax_xy.plot(other["x"], other["y"], color=s.color, ls=s.linestyle, lw=0.5, alpha=0.4)
+                ax_z.plot(other["t"], other["z"], color=s.color, ls=s.linestyle, lw=0.5, alpha=0.4)
         _landmarks(ax_xy, landmarks, "xy")
         ax_xy.set_xlabel("x (m)")
         ax_xy.set_ylabel("y (m)")
