@@ -195,7 +195,7 @@ def test_verdicts_on_constructed_results(tmp_path):
     assert table.loc["ris-rate-td3-20-30", "diff"] == pytest.approx(np.mean(means["td3", 20]) -
                                                                     np.mean(means["baseline1", 0]), abs=1e-9)
     assert table.loc["td3-ddpg-rate-N20-30", "verdict"] == "Contradicted"  # DDPG is ahead here
-    assert table.loc["b2-rate-td3-20-30", "verdict"] == "Inconclusive"  # Baseline 2's seeds straddle TD3's
+    assert table.loc["baseline2-rate-td3-20-30", "verdict"] == "Inconclusive"  # Baseline 2's seeds straddle TD3's
     assert table.loc["ris-rate-td3-40-30", "verdict"] == "Inconclusive"  # one seed
     assert np.isinf(table.loc["ris-rate-td3-40-30", "ci_hi"])
     assert table.loc["ris-distance-td3-20-30", "verdict"] == "Reproduced"  # closer than Baseline 1
@@ -205,7 +205,7 @@ def test_verdicts_on_constructed_results(tmp_path):
     assert table.loc["trend-rate-td3-20", "verdict"] == "Reproduced"
     # claims without data are listed, not silently dropped
     skipped = {c.claim_id for c, _ in out["skipped"]}
-    assert "td3-ddpg-rate-N40-30" in skipped and "training-td3-b1" in skipped
+    assert "td3-ddpg-rate-N40-30" in skipped and "training-td3-baseline1" in skipped
     # reference comparisons: every learned system against the co-phased straight flight
     ref = out["claims"][out["claims"].group == "reference"]
     assert set(ref.system_b) == {"straight-cophase N=20"}

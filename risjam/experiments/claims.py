@@ -320,9 +320,9 @@ class Claim:
 
 
 SYSTEM_NAMES = {"td3-20": "td3 N=20", "td3-40": "td3 N=40", "ddpg-20": "ddpg N=20", "ddpg-40": "ddpg N=40",
-     "b1": "baseline1 N=0", "b2": "baseline2 N=20", "cophase": "straight-cophase N=20"}
-_RIS = ("td3-20", "td3-40", "ddpg-20", "ddpg-40", "b2")
-_TRAINED = ("td3-20", "td3-40", "b2", "ddpg-20", "ddpg-40", "b1")
+     "baseline1": "baseline1 N=0", "baseline2": "baseline2 N=20", "cophase": "straight-cophase N=20"}
+_RIS = ("td3-20", "td3-40", "ddpg-20", "ddpg-40", "baseline2")
+_TRAINED = ("td3-20", "td3-40", "baseline2", "ddpg-20", "ddpg-40", "baseline1")
 
 
 def paper_claims() -> list[Claim]:
@@ -332,7 +332,7 @@ def paper_claims() -> list[Claim]:
     for how in ("30", "mean"):
         for k in _RIS:
             out.append(Claim(f"ris-rate-{k}-{how}", "Fig 7", "the use of an RIS improves the received data rate",
-                             "mean_rate", how, one(k), one("b1"), +1))
+                             "mean_rate", how, one(k), one("baseline1"), +1))
         for n in ("20", "40"):
             out.append(Claim(f"td3-ddpg-rate-N{n}-{how}", "Fig 7",
                              "TD3 achieves a substantially higher data rate than DDPG", "mean_rate", how,
@@ -342,13 +342,13 @@ def paper_claims() -> list[Claim]:
                          "mean_rate", how, ((SYSTEM_NAMES["td3-40"], 1.0), (SYSTEM_NAMES["ddpg-40"], -1.0)),
                          ((SYSTEM_NAMES["td3-20"], 1.0), (SYSTEM_NAMES["ddpg-20"], -1.0)), +1))
         for k in ("td3-20", "ddpg-20"):
-            out.append(Claim(f"b2-rate-{k}-{how}", "Fig 7", "TD3 and DDPG give (slightly) lower data rates than "
-                             "Baseline 2", "mean_rate", how, one("b2"), one(k), +1))
+            out.append(Claim(f"baseline2-rate-{k}-{how}", "Fig 7", "TD3 and DDPG give (slightly) lower data rates than "
+                             "Baseline 2", "mean_rate", how, one("baseline2"), one(k), +1))
     for how in ("30", "40"):
         for k in ("td3-20", "td3-40"):
             out.append(Claim(f"ris-distance-{k}-{how}", "Figs 8-9", "without the RIS the UAV cannot reach q_F; TD3 "
                              "gets closer (significantly better than without RIS)", "final_distance", how, one(k),
-                             one("b1"), -1))
+                             one("baseline1"), -1))
         out.append(Claim(f"n40-distance-td3-{how}", "Fig 9", "as N increases, TD3 gets closer to the destination",
                          "final_distance", how, one("td3-40"), one("td3-20"), -1))
         out.append(Claim(f"n40-reached-td3-{how}", "Fig 9", "as N increases, TD3 reaches the destination more "
@@ -363,7 +363,7 @@ def paper_claims() -> list[Claim]:
                          "TD3 in the data rate", "mean_rate", "slope", one(f"ddpg-{n}"), one(f"td3-{n}"), +1))
         out.append(Claim(f"convergence-td3-ddpg-N{n}", "Fig 4", "TD3 converges faster than DDPG (episode reaching "
                          "95 % of the rise)", "conv95_episode", "training", one(f"td3-{n}"), one(f"ddpg-{n}"), -1))
-    for k in ("b1", "b2"):
+    for k in ("baseline1", "baseline2"):
         out.append(Claim(f"training-td3-{k}", "Fig 4", "the proposed TD3 outperforms the baselines (final training "
                          "reward)", "final_level", "training", one("td3-20"), one(k), +1))
     return out
