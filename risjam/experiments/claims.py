@@ -694,7 +694,8 @@ def claims_markdown(out: dict[str, object]) -> str:
         parts.append("### Convergence per seed (Fig 4)\n\nmax-reward episode: the paper's statistic (episode of the "
                      "largest per-episode reward), median [range] over seeds; 95 %-rise episode: first episode at which "
                      "the trailing mean over w episodes has covered 95 % of the rise from its first-w to its last-w "
-                     "level, median [range]; mean ± sd over seeds (Fig 4's panels give the medians); final level: mean reward of the last w episodes; "
+                     "level, median [range]; mean ± sd over seeds (Fig 4's panels give the medians); "
+                     "final level: mean reward of the last w episodes; "
                      "no rise: seeds whose last-w level is not above their first-w level (their 95 %-rise episode "
                      "is w by definition). A curve that peaks and collapses reaches 95 % of its (low) final level "
                      "early: read the 95 %-rise episode together with the final level.\n\n" +
@@ -703,9 +704,11 @@ def claims_markdown(out: dict[str, object]) -> str:
     return "\n\n".join(parts) + "\n"
 
 
-def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = N_BOOT) -> dict[str, Path]:
+def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = N_BOOT,
+          report: str | Path | None = None) -> dict[str, Path]:
     """Compute every verdict of ``results`` and write claims.csv, goal_reach.csv, optimality_gap.csv, convergence.csv,
-    the findings_*.csv of the beyond experiments that were run (``risjam.experiments.findings``) and claims.md."""
+    the findings_*.csv of the beyond experiments that were run (``risjam.experiments.findings``) and claims.md; with
+    ``report``, also rewrite that report's generated section (:func:`splice_report`) from the same tables."""
     from risjam.atomic import atomic_write_text
     from risjam.schema import CLAIMS, CONVERGENCE, GOAL_REACH, OPTIMALITY_GAP, write_table
 
@@ -721,12 +724,15 @@ def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = 
     from risjam.experiments.findings import compute as compute_findings
     from risjam.schema import FINDINGS_TABLES
 
-    for name, df in compute_findings(results, n_boot).items():  # only for the beyond experiments that were run
+    findings = compute_findings(results, n_boot)
+    for name, df in findings.items():  # only for the beyond experiments that were run
         if df is not None:
             paths[name] = write_table(df, out_dir / f"{name}.csv", FINDINGS_TABLES[name])
     md = out_dir / "claims.md"
     atomic_write_text(md, claims_markdown(tables))
     paths["markdown"] = md
+    if report is not None:
+        paths["report"] = splice_report(report, report_block(results, n_boot, tables, findings))
     return paths
 
 
@@ -735,14 +741,17 @@ REPORT_BEGIN = "<!-- generated from the CSVs by `python -m risjam.experiments.cl
 REPORT_END = "<!-- end of the generated tables -->"
 
 
-def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, object] | None = None) -> str:
+def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, object] | None = None,
+                 findings: dict[str, pd.DataFrame | None] | None = None) -> str:
     """The generated part of ``REPORT.md``: the verdict tables (:func:`claims_markdown`), the beyond-the-paper
-    findings (``findings.findings_markdown``; a "not run" line per absent ``beyond_*.csv``) and the measured tables
-    (:func:`to_markdown`), computed from the CSVs of ``results`` (``tables``: :func:`compute`'s output, if done)."""
-    from risjam.experiments.findings import findings_markdown
+    findings (``findings.tables_markdown``; a "not run" line per absent ``beyond_*.csv``) and the measured tables
+    (:func:`to_markdown`), computed from the CSVs of ``results`` (``tables`` / ``findings``: :func:`compute`'s and
+    ``findings.compute``'s output, if done already)."""
+    from risjam.experiments import findings as fd
 
     verdicts = claims_markdown(tables if tables is not None else compute(results, n_boot))
-    return (verdicts + "\n## Beyond the paper\n\n" + findings_markdown(results, n_boot)
+    beyond = fd.tables_markdown(findings if findings is not None else fd.compute(results, n_boot))
+    return (verdicts + "\n## Beyond the paper\n\n" + beyond
             + "\n## Measured tables\n\n" + to_markdown(measure(results)))
 
 
@@ -776,8 +785,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m risjam.experiments.claims", description=__doc__.split("\n")[0])
     parser.add_argument("results_pos", nargs="?", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--results", default=None, help="results directory with the tidy CSVs (default: results)")
-    parser.add_argument("--out", default=None, help="where to write claims.csv, goal_reach.csv, convergence.csv, "
-                        "claims.md (default: the results directory)")
+    parser.add_argument("--out", default=None, help="where to write claims.csv, goal_reach.csv, optimality_gap.csv, "
+                        "convergence.csv, findings_*.csv, claims.md (default: the results directory)")
     parser.add_argument("--tables", action="store_true", help="also print the descriptive tables (per T, trends...)")
     parser.add_argument("--report", default=None, help="also rewrite the generated section of this report (e.g. "
                         "results/REPORT.md) with the verdict and measured tables")
@@ -786,9 +795,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     from risjam.errors import RisjamError
 
     try:
-        paths = write(results, args.out)
-        if args.report:
-            splice_report(args.report, report_block(results))
+        paths = write(results, args.out, report=args.report)
     except RisjamError as exc:
         print(f"risjam: error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None

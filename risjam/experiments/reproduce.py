@@ -407,15 +407,12 @@ def reproduce_all(profile: Profile, out: str | Path, executor: str = "local", ad
             failed.update(run_sweep(extra, executor=executor, max_workers=max_workers, address=address,
                                     on_event=on_event).failed)
     render(out, out / "figures", "all", notice=echo)
+    from risjam.experiments.claims import REPORT_BEGIN
     from risjam.experiments.claims import write as write_claims
 
-    write_claims(out)  # claims.csv, goal_reach.csv, optimality_gap.csv, convergence.csv, claims.md: from the CSVs
-    report = out / "REPORT.md"
-    if report.is_file():  # a report with a generated section (the committed one) gets its tables renewed
-        from risjam.experiments.claims import REPORT_BEGIN, report_block, splice_report
-
-        if REPORT_BEGIN in report.read_text(encoding="utf-8"):
-            splice_report(report, report_block(out))
+    report = out / "REPORT.md"  # a report with a generated section (the committed one) gets its tables renewed
+    has_section = report.is_file() and REPORT_BEGIN in report.read_text(encoding="utf-8")
+    write_claims(out, report=report if has_section else None)  # verdict CSVs, claims.md: from the CSVs
     table = summary(out)
     echo(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     echo(f"reproduce-all finished in {time.monotonic() - start:.1f} s")

@@ -1,4 +1,5 @@
-"""Figs. 5 and 6: the UAV trajectory of one representative test episode per system, in 3D and projected.
+"""Figs. 5 and 6: the UAV trajectories of each system (every seed's first test episode at the nominal jammer), in 3D
+and projected.
 
 The non-learning references are systems like any other (their own labels, ``risjam.figures.style.REFERENCES``); the
 three straight flights share one path, so all but the first are labelled "(same path)".
@@ -60,14 +61,6 @@ def seed_episodes(
         if per_seed:
             out[key] = per_seed
     return float(duration_s), out
-
-
-def representative_episodes(
-    test_steps: pd.DataFrame, landmarks: pd.DataFrame | None, duration_s: float | None = None
-) -> tuple[float, dict[tuple[str, int], pd.DataFrame]]:
-    """One trajectory per system (:func:`seed_episodes`' first seed): ``(duration used, {system: rows by t})``."""
-    t_used, per_seed = seed_episodes(test_steps, landmarks, duration_s)
-    return t_used, {key: next(iter(seeds.values())) for key, seeds in per_seed.items()}
 
 
 def _other_seeds(per_seed: dict[int, pd.DataFrame]) -> list[pd.DataFrame]:
