@@ -355,13 +355,16 @@ def reproduce_all_cmd(
                                           help="Subset, e.g. td3-N20,baseline1-N0 (default: all)."),
     beyond: bool = typer.Option(True, "--beyond/--no-beyond",
                                 help="Run the beyond-the-paper experiments (Figs 12-15) on the gathered runs."),
+    experiments: Optional[str] = typer.Option(None, "--experiments",
+                                              help="Beyond experiments to run, e.g. csi,ris-size (default: all of "
+                                              "csi, phase-bits, jammer-motion, ris-size)."),
 ) -> None:
     """Train the six systems of Fig 4 and TD3 N=20 at 1-bit phases, plan Baseline 3, fly the references, test them
     all, run the beyond-the-paper experiments, plot Figs 4-15; skips completed work (re-run = resume).
 
     A run made with another profile than --profile is an error; an existing test of a run is never replaced (a
     test with other settings goes into its own test-<settings>/ directory)."""
-    from risjam.experiments.reproduce import SYSTEMS, reproduce_all, system_by_name
+    from risjam.experiments.reproduce import BEYOND, SYSTEMS, parse_experiments, reproduce_all, system_by_name
 
     chosen = SYSTEMS
     if systems:
@@ -369,10 +372,11 @@ def reproduce_all_cmd(
         if not wanted:
             raise RisjamError(f"--systems {systems!r}: no system named")
         chosen = tuple(system_by_name(w) for w in wanted)
+    wanted_beyond = parse_experiments(experiments) if experiments is not None else BEYOND
     prof, overrides = _profile(profile, episodes, seeds), _kv(set_, "--set")
     ensure_writable_dir(out)
     reproduce_all(prof, out, executor=executor, address=address, max_workers=workers, scenario_overrides=overrides,
-                  echo=typer.echo, systems=chosen, beyond=beyond)
+                  echo=typer.echo, systems=chosen, beyond=beyond, experiments=wanted_beyond)
 
 
 @app.command("sweep")

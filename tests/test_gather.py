@@ -246,6 +246,23 @@ def test_reproduce_all_no_beyond_skips_the_extension_experiments(tmp_path):
     assert not list(out.glob("beyond_*"))
 
 
+def test_reproduce_all_experiments_runs_only_the_named_beyond_experiments(tmp_path):
+    out = tmp_path / "out"
+    result = invoke("reproduce-all", "--profile", "smoke", "--systems", "straight-cophase-N20", "--experiments",
+                    "ris-size", "--workers", "1", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.glob("beyond_*")) == ["beyond_ris_size.csv", "beyond_ris_size.json"]
+    assert "beyond-ris-size completed" in result.output
+
+
+@pytest.mark.parametrize("value, message", [("csi,colour", "unknown experiment 'colour'"), (" , ", "no experiment")])
+def test_reproduce_all_rejects_a_bad_experiments_list(tmp_path, value, message):
+    out = tmp_path / "out"
+    result = invoke("reproduce-all", "--profile", "smoke", "--experiments", value, "--out", str(out))
+    one_line_error(result, message, "phase-bits")
+    assert not out.exists()
+
+
 def test_reproduce_all_refuses_a_run_made_with_another_profile(tmp_path):
     out = tmp_path / "out"
     fake_run(out / "runs", "td3", 20, profile="paper")

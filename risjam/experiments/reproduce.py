@@ -296,8 +296,21 @@ def beyond_job(name: str, runs: list[str], out: str, settings: dict[str, Any], i
     return str(path)
 
 
-def beyond_jobs(runs: Sequence[GatheredRun], out: Path, profile: Profile, echo: Callable[[str], None]) -> list:
-    """Jobs for the beyond experiments whose table is not up to date (the others are reported as skipped); an
+def parse_experiments(text: str) -> tuple[str, ...]:
+    """Beyond experiment names from ``"csi,ris-size"`` (in :data:`BEYOND` order); an unknown or empty one is an
+    error naming it."""
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise RisjamError(f"--experiments {text!r}: no experiment named; choose from {', '.join(BEYOND)}")
+    unknown = [n for n in names if n not in BEYOND]
+    if unknown:
+        raise RisjamError(f"--experiments: unknown experiment {unknown[0]!r}; choose from {', '.join(BEYOND)}")
+    return tuple(n for n in BEYOND if n in names)
+
+
+def beyond_jobs(runs: Sequence[GatheredRun], out: Path, profile: Profile, echo: Callable[[str], None],
+                experiments: Sequence[str] = BEYOND) -> list:
+    """Jobs for the beyond ``experiments`` whose table is not up to date (the others are reported as skipped); an
     experiment without the runs it needs (e.g. no Baseline 2 for csi) is left out with a notice."""
     import shutil
 
@@ -308,6 +321,8 @@ def beyond_jobs(runs: Sequence[GatheredRun], out: Path, profile: Profile, echo: 
     complete = beyond_runs([r.path for r in runs if is_complete(r.path)])
     jobs = []
     for name, settings in beyond_settings(profile).items():
+        if name not in experiments:
+            continue
         used = _beyond_inputs(name, complete)
         if not used and name != "ris-size":
             echo(f"beyond {name}: not run (no input run among the gathered ones)")
@@ -352,9 +367,10 @@ def summary(out: Path) -> pd.DataFrame:
 def reproduce_all(profile: Profile, out: str | Path, executor: str = "local", address: str | None = None,
                   max_workers: int | None = None, scenario_overrides: dict[str, Any] | None = None,
                   echo: Callable[[str], None] = print, systems: Sequence[System | tuple[str, int]] = SYSTEMS,
-                  beyond: bool = True) -> pd.DataFrame:
+                  beyond: bool = True, experiments: Sequence[str] = BEYOND) -> pd.DataFrame:
     """Run the reproduction of ``systems`` (default :data:`SYSTEMS`) into ``out``; returns the summary table (also
-    printed).  Then, with ``beyond``, the beyond-the-paper experiments on the gathered runs (:func:`beyond_jobs`).
+    printed).  Then, with ``beyond``, the beyond-the-paper ``experiments`` (default all of :data:`BEYOND`) on the
+    gathered runs (:func:`beyond_jobs`).
 
     Figures and the summary cover every run gathered from ``out/runs`` (:func:`gathered_runs`), not only those run
     now; a figure lacking its inputs is skipped with a notice.
@@ -401,7 +417,7 @@ def reproduce_all(profile: Profile, out: str | Path, executor: str = "local", ad
     write_tables(tabs, out)
     failed = dict(report.failed)
     if beyond:
-        extra = beyond_jobs(runs, out, profile, echo)
+        extra = beyond_jobs(runs, out, profile, echo, experiments)
         if extra:
             done[0], total[0] = 0, len(extra)
             failed.update(run_sweep(extra, executor=executor, max_workers=max_workers, address=address,
