@@ -218,11 +218,10 @@ BEYOND_GRIDS: dict[str, dict[str, dict[str, Any]]] = {
     "smoke": {"csi": {"nmse_db": [-30.0, 0.0], "delays": [0, 5]}, "phase-bits": {"bits": [0, 1, 2]},
               "jammer-motion": {}, "ris-size": {"shapes": [[5, 4], [5, 8]]}},
     "quick": {"csi": {"nmse_db": [-30.0, -20.0, -10.0, 0.0], "delays": [0, 2, 5, 10, 20]}},
-    # paper: every solver-bound experiment is budgeted: the CSI grid keeps the 7 NMSE levels but 8 of the 21 delays,
-    # and CSI and RIS size (N up to 200) fly 200 test episodes per setting; phase bits and the moving jammer keep the
-    # protocol's 500.  The budget came from a small-batch estimate (~4 min per CSI setting at 5 seeds x 500 episodes);
-    # the committed run, batched over all episodes, took 342 s for the 15 CSI settings and 1492 s for RIS size.
-    "paper": {"csi": {"delays": [0, 1, 2, 4, 6, 10, 15, 20], "episodes": 200}, "ris-size": {"episodes": 200}},
+    # paper: the full grids at the protocol's 500 episodes, except RIS size (N up to 200: Baseline 2's Dinkelbach
+    # solves at N = 200 dominate), which flies 200 test episodes per setting.  Measured on one core: CSI 15 settings
+    # x 200 episodes x 5 seeds took 342 s (batched over all episodes), RIS size at 200 episodes 1492 s.
+    "paper": {"ris-size": {"episodes": 200}},
 }
 _BEYOND_TABLE = {"csi": "beyond_csi", "phase-bits": "beyond_phase_bits", "jammer-motion": "beyond_jammer_motion",
                  "ris-size": "beyond_ris_size"}
