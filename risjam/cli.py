@@ -7,7 +7,7 @@ import math
 import shlex
 import sys
 from pathlib import Path
-from typing import Annotated, Callable, List, Optional, TypeVar
+from typing import Annotated, Callable, List, Optional, Sequence, TypeVar
 
 import typer
 
@@ -71,6 +71,12 @@ def _values(text: str, option: str, parse: Callable[[str], T], noun: str) -> lis
         except ValueError:
             raise RisjamError(f"{option} {text}: {item} is not {noun}") from None
     return out
+
+
+def _one_of(choices: Sequence[str], text: str) -> str:
+    if text not in choices:
+        raise ValueError(text)
+    return text
 
 
 def _finite(text: str) -> float:
@@ -364,7 +370,7 @@ def reproduce_all_cmd(
 
     A run made with another profile than --profile is an error; an existing test of a run is never replaced (a
     test with other settings goes into its own test-<settings>/ directory)."""
-    from risjam.experiments.reproduce import BEYOND, SYSTEMS, parse_experiments, reproduce_all, system_by_name
+    from risjam.experiments.reproduce import BEYOND, SYSTEMS, reproduce_all, system_by_name
 
     chosen = SYSTEMS
     if systems:
@@ -372,7 +378,8 @@ def reproduce_all_cmd(
         if not wanted:
             raise RisjamError(f"--systems {systems!r}: no system named")
         chosen = tuple(system_by_name(w) for w in wanted)
-    wanted_beyond = parse_experiments(experiments) if experiments is not None else BEYOND
+    wanted_beyond = BEYOND if experiments is None else _values(
+        experiments, "--experiments", functools.partial(_one_of, BEYOND), f"one of {', '.join(BEYOND)}")
     prof, overrides = _profile(profile, episodes, seeds), _kv(set_, "--set")
     ensure_writable_dir(out)
     reproduce_all(prof, out, executor=executor, address=address, max_workers=workers, scenario_overrides=overrides,

@@ -255,7 +255,8 @@ def test_reproduce_all_experiments_runs_only_the_named_beyond_experiments(tmp_pa
     assert "beyond-ris-size completed" in result.output
 
 
-@pytest.mark.parametrize("value, message", [("csi,colour", "unknown experiment 'colour'"), (" , ", "no experiment")])
+@pytest.mark.parametrize("value, message", [("csi,colour", "colour is not one of csi,"), (" , ", "an empty item"),
+                                            ("csi,,ris-size", "an empty item")])
 def test_reproduce_all_rejects_a_bad_experiments_list(tmp_path, value, message):
     out = tmp_path / "out"
     result = invoke("reproduce-all", "--profile", "smoke", "--experiments", value, "--out", str(out))

@@ -295,18 +295,6 @@ def beyond_job(name: str, runs: list[str], out: str, settings: dict[str, Any], i
     return str(path)
 
 
-def parse_experiments(text: str) -> tuple[str, ...]:
-    """Beyond experiment names from ``"csi,ris-size"`` (in :data:`BEYOND` order); an unknown or empty one is an
-    error naming it."""
-    names = [t.strip() for t in text.split(",") if t.strip()]
-    if not names:
-        raise RisjamError(f"--experiments {text!r}: no experiment named; choose from {', '.join(BEYOND)}")
-    unknown = [n for n in names if n not in BEYOND]
-    if unknown:
-        raise RisjamError(f"--experiments: unknown experiment {unknown[0]!r}; choose from {', '.join(BEYOND)}")
-    return tuple(n for n in BEYOND if n in names)
-
-
 def beyond_jobs(runs: Sequence[GatheredRun], out: Path, profile: Profile, echo: Callable[[str], None],
                 experiments: Sequence[str] = BEYOND) -> list:
     """Jobs for the beyond ``experiments`` whose table is not up to date (the others are reported as skipped); an
