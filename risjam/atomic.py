@@ -51,3 +51,29 @@ def ensure_writable_dir(path: str | os.PathLike) -> Path:
     except OSError as exc:
         raise RisjamError(f"cannot write to {path}: {exc.strerror or exc}") from None
     return path
+
+
+def staging_dir(target: str | os.PathLike) -> Path:
+    """A fresh hidden directory beside ``target`` to build its new content in (then :func:`install_dir`)."""
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staged = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".new"))
+    os.chmod(staged, 0o777 & ~_UMASK)  # mkdtemp makes 0700 directories; give the permissions mkdir would
+    return staged
+
+
+def install_dir(staged: str | os.PathLike, target: str | os.PathLike) -> Path:
+    """Put the complete directory ``staged`` (from :func:`staging_dir`) at ``target``; an existing ``target`` is
+    renamed aside first and deleted only after ``staged`` took its place, so until then the old one is intact
+    (interrupted in between, it survives as ``.<name>.*.old`` beside ``target``, whole)."""
+    import shutil
+
+    staged, target = Path(staged), Path(target)
+    old = None
+    if target.exists():
+        old = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".old"))
+        os.replace(target, old / target.name)
+    os.replace(staged, target)
+    if old is not None:
+        shutil.rmtree(old)
+    return target

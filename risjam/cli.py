@@ -20,6 +20,20 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
 scenario_app = typer.Typer(no_args_is_help=True, help="Inspect the scenario (physics parameters).")
 app.add_typer(scenario_app, name="scenario")
 
+
+def _print_version(value: bool) -> None:
+    if value:
+        import risjam
+
+        typer.echo(f"risjam {risjam.__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _app_options(version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True,
+                                                       help="Print the version and exit.")] = False) -> None:
+    pass
+
 SET_HELP = "Scenario override key=value (repeatable), e.g. --set p_jam_dbm=20 --set zeta=0.5."
 HP_HELP = "Hyperparameter override key=value (repeatable), e.g. --hp critic_lr=1e-4."
 PROFILE_HELP = f"Schedule: smoke (seconds), quick (minutes) or paper (the paper's, hours). Default: {DEFAULT_PROFILE}."
@@ -40,6 +54,9 @@ ScenarioFileOpt = Annotated[Optional[Path], typer.Option("--scenario", help="A (
 ExecutorOpt = Annotated[str, typer.Option("--executor", help="local (a process pool) | ray (a Ray cluster).")]
 AddressOpt = Annotated[Optional[str], typer.Option("--address", help="Ray cluster address (or RAY_ADDRESS).")]
 WorkersOpt = Annotated[Optional[int], typer.Option("--workers", help="Local worker processes (default: cores).")]
+LabelOpt = Annotated[Optional[str], typer.Option("--label", help="Name of this system in the tables and legends "
+                                                 "(default: the algorithm), so that two runs of one algorithm can be "
+                                                 "compared; the run directory becomes <label>-N<n>.")]
 
 T = TypeVar("T")
 
@@ -193,14 +210,21 @@ def scenario_show(
 
 
 def _train(ctx: typer.Context, algo: str, n: int, profile: str, episodes, seeds, out: Path, set_, hp, resume: bool,
-           scenario_file) -> None:
+           scenario_file, label: Optional[str] = None) -> None:
     from risjam.experiments.train import TrainingInterrupted, stop_on_signals, train
 
     sc, prof, hps = _scenario(set_, n, scenario_file), _profile(profile, episodes, seeds), _kv(hp, "--hp")
+    run_name = None
+    if label is not None:
+        from risjam.experiments.byo import check_label
+
+        check_label(label)
+        run_name = f"{label}-N{0 if algo == 'baseline1' or not sc.ris else sc.n_elements}"
     try:
         with stop_on_signals() as stop:
             run = train(algo, sc, prof, out, hp_overrides=hps, resume=resume,
-                        progress="bar" if sys.stdout.isatty() else "lines", stop=stop)
+                        progress="bar" if sys.stdout.isatty() else "lines", stop=stop, run_name=run_name,
+                        label=label)
     except TrainingInterrupted as exc:
         last = f"episode {exc.checkpoint}" if exc.checkpoint else "none yet (resuming starts at episode 1)"
         typer.echo(f"risjam: interrupted at episode {exc.episode} of {exc.total}; last checkpoint: {last}; "
@@ -227,6 +251,7 @@ def train_cmd(
     hp: HpOpt = None,
     resume: ResumeOpt = False,
     scenario_file: ScenarioFileOpt = None,
+    label: LabelOpt = None,
 ) -> None:
     """Train DDPG or TD3 (phases + accelerations) on the shared simulator; writes a run directory.
 
@@ -234,7 +259,7 @@ def train_cmd(
     if algo not in ("td3", "ddpg"):
         raise RisjamError(f"unknown --algo {algo!r}{did_you_mean(algo, ('td3', 'ddpg'))}: choose td3 or ddpg "
                           "(baselines: `risjam baseline`)")
-    _train(ctx, algo, n, profile, episodes, seeds, out, set_, hp, resume, scenario_file)
+    _train(ctx, algo, n, profile, episodes, seeds, out, set_, hp, resume, scenario_file, label)
 
 
 BASELINES = {"no-ris": "baseline1", "dinkelbach": "baseline2"}
@@ -261,10 +286,14 @@ def baseline_cmd(
     scenario_file: ScenarioFileOpt = None,
     durations: Annotated[Optional[str], typer.Option("--durations", help="planner: mission durations T, s "
                                                      "(default: the profile's).")] = None,
+    label: Annotated[Optional[str], typer.Option("--label", help="Name of this system in the tables and legends "
+                                                 "(no-ris, dinkelbach; default: baseline1 / baseline2).")] = None,
 ) -> None:
     """Train a baseline: TD3 on accelerations only, without RIS (no-ris) or with per-slot Dinkelbach phases; or plan
     the flight with the model known (planner: --hp sets planner settings, then the test protocol runs)."""
     if kind == "planner":
+        if label is not None:
+            raise RisjamError("--label is not supported for the planner (Baseline 3)")
         from risjam.baselines.planner import planner_config
         from risjam.experiments.systems_run import planner_run
 
@@ -279,23 +308,46 @@ def baseline_cmd(
     if kind not in BASELINES:
         raise RisjamError(f"unknown baseline {kind!r}{did_you_mean(kind, [*BASELINES, 'planner'])}: choose one of "
                           f"{', '.join(BASELINES)}, planner")
-    _train(ctx, BASELINES[kind], n, profile, episodes, seeds, out, set_, hp, resume, scenario_file)
+    _train(ctx, BASELINES[kind], n, profile, episodes, seeds, out, set_, hp, resume, scenario_file, label)
 
 
 @app.command("test")
 @user_errors
 def test_cmd(
-    run: Annotated[Path, typer.Option("--run", help="A trained run directory.")],
+    run: Annotated[Optional[Path], typer.Option("--run", help="A trained run directory (or --policy / --sb3).")
+                   ] = None,
     durations: Annotated[str, typer.Option("--durations", help="Mission durations T, s.")] = "5,10,15,20,25,30,35,40",
     episodes: Annotated[int, typer.Option("--episodes", help="Noise-free test episodes per duration.")] = 500,
     jammer: Annotated[Optional[List[str]], typer.Option("--jammer", help="Jammer x,y in m (repeatable); default: "
                                                         "the trained position.")] = None,
     trajectories: Annotated[int, typer.Option("--trajectories", help="Episodes per (seed, T) whose trajectory is "
                                               "written.")] = 3,
-    out: Annotated[Optional[Path], typer.Option("--out", help="Output directory (default RUN/test).")] = None,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Output directory (default RUN/test; with --policy "
+                                                "or --sb3: the new run directory, default runs/<label>-N<N>).")] = None,
+    policy: Annotated[Optional[str], typer.Option("--policy", help="Your own policy, module:attr (a callable obs -> "
+                                                  "action, an object with act/predict, or module:factory() to call "
+                                                  "it); writes a new run directory.")] = None,
+    sb3: Annotated[Optional[Path], typer.Option("--sb3", help="A Stable-Baselines3 model .zip (needs the sb3 extra; "
+                                                "loading it unpickles: only files you trust).")] = None,
+    sb3_algo: Annotated[Optional[str], typer.Option("--sb3-algo", help="Its algorithm, e.g. TD3, SAC (default: read "
+                                                    "from the zip).")] = None,
+    n: Annotated[int, typer.Option("--N", help="--policy / --sb3: RIS elements N (5 x N/5 URA).")] = 20,
+    set_: SetOpt = None,
+    label: Annotated[Optional[str], typer.Option("--label", help="--policy / --sb3: its name in the tables and "
+                                                 "legends (default: attr / the zip's name).")] = None,
+    learned: Annotated[bool, typer.Option("--learned/--scripted", help="--policy: a trained policy (its seed counts "
+                                          "as one training draw) or a scripted one without training randomness.")
+                       ] = True,
+    replace: Annotated[bool, typer.Option("--replace", help="Replace the run's test (the one with these settings, "
+                                          "else RUN/test) atomically; without it an existing test is never "
+                                          "replaced: other settings go beside it into RUN/test-<settings>/.")
+                       ] = False,
 ) -> None:
     """The paper's test protocol: 500 noise-free episodes per T, one batched rollout; writes tidy CSV and prints a
-    per-T summary (mean rate, mean final distance, fraction that reached the goal)."""
+    per-T summary (mean rate, mean final distance, fraction 0-1 of the episodes that reached the goal).
+
+    With --policy or --sb3, your own agent flies the same test episodes into a new run directory that plot --run,
+    compare and gathering read like any other."""
     from risjam.experiments.evaluate import evaluate, summary_text
 
     jammers = []
@@ -308,11 +360,74 @@ def test_cmd(
     _positive_count(episodes, "--episodes", "test episodes")
     if trajectories < 0:
         raise RisjamError(f"--trajectories {trajectories}: {trajectories} is not a number of episodes (>= 0)")
+    if policy is not None or sb3 is not None:
+        _test_own_policy(policy, sb3, sb3_algo, run, n, set_, label, learned, out, durations_s, episodes,
+                         jammers, trajectories)
+        return
+    if run is None:
+        raise RisjamError("test needs --run DIR (a trained run), --policy module:attr or --sb3 MODEL.zip")
     if out is not None or run.is_dir():  # the default RUN/test only inside an existing run dir
-        ensure_writable_dir(out or run / "test")
-    paths = evaluate(run, durations_s, episodes, jammers or None, trajectories, out)
-    typer.echo("wrote " + ", ".join(map(str, paths)))
+        ensure_writable_dir(out or run)
+    from risjam.experiments.evaluate import run_test
+    from risjam.schema import table_file
+
+    test_dir, done = run_test(run, durations_s, episodes, jammers or None, trajectories, out, replace=replace)
+    if done == "kept":
+        typer.echo(f"{test_dir} already holds this test (same settings): nothing to do (--replace runs it again)")
+        return
+    paths = [table_file(test_dir / "episodes.csv"), table_file(test_dir / "steps.csv")]
+    typer.echo(f"{done} " + ", ".join(map(str, paths)))
     typer.echo(summary_text(paths[0]))
+
+
+def _test_own_policy(policy: Optional[str], sb3: Optional[Path], sb3_algo: Optional[str], run: Optional[Path], n: int,
+                     set_, label: Optional[str], learned: bool, out: Optional[Path], durations_s: list[float],
+                     episodes: int, jammers: list, trajectories: int) -> None:
+    """``risjam test --policy`` / ``--sb3``: :func:`risjam.experiments.byo.evaluate` into a new run directory."""
+    from risjam.experiments.byo import evaluate as byo_evaluate, import_policy, load_sb3
+    from risjam.experiments.evaluate import summary_text
+
+    if policy is not None and sb3 is not None:
+        raise RisjamError("give either --policy or --sb3, not both")
+    if run is not None:
+        raise RisjamError("--run tests a trained run; --policy / --sb3 write a new run directory (name it with --out)")
+    if policy is not None:
+        agent, source = import_policy(policy), f"--policy {policy}"
+        label = label or policy.removesuffix("()").rpartition(":")[2].rpartition(".")[2].replace("_", "-")
+    else:
+        agent, source = load_sb3(sb3, sb3_algo), f"--sb3 {sb3.name}"
+        label = label or f"sb3-{sb3.stem}".replace("_", "-")
+    path = byo_evaluate(agent, N=n, label=label, out=out, durations=durations_s, episodes=episodes,
+                        sets=_kv(set_, "--set"), jammers=jammers or None, trajectories=trajectories,
+                        learned=learned, source=source)
+    typer.echo(f"wrote {path}")
+    typer.echo(summary_text(next(iter(sorted(path.glob("test/episodes.csv*"))))))
+    typer.echo(f"next: risjam compare --run {path} --results results   |   risjam plot --run {path}")
+
+
+@app.command("compare")
+@user_errors
+def compare_cmd(
+    run: Annotated[List[Path], typer.Option("--run", help="A run directory to judge (repeatable).")],
+    results: Annotated[Path, typer.Option("--results", help="The systems to compare against: a results directory "
+                                          "(the committed reproduction) or any directory of runs.")] = Path("results"),
+    out: Annotated[Optional[Path], typer.Option("--out", help="Directory for compare.csv and compare.md (default: "
+                                                "the first --run).")] = None,
+    metric: Annotated[str, typer.Option("--metric", help="Metrics: mean_rate, final_distance, reached (a fraction "
+                                        "0-1).")] = "mean_rate,final_distance,reached",
+    durations: Annotated[Optional[str], typer.Option("--durations", help="Only these mission durations T, s "
+                                                     "(default: every T both were tested at).")] = None,
+) -> None:
+    """Your runs against every committed system, per T: A - B, its 95 % CI over seeds then episodes, P(A better),
+    and the REPORT's verdict (Better / Worse / Inconclusive); prints it and writes compare.csv and compare.md."""
+    from risjam.experiments.compare import DIRECTIONS, run_compare
+
+    metrics = _values(metric, "--metric", functools.partial(_one_of, tuple(DIRECTIONS)),
+                      f"one of {', '.join(DIRECTIONS)}")
+    target = out if out is not None else run[0]
+    ensure_writable_dir(target)
+    run_compare(run, results, target, metrics, _durations(durations) if durations is not None else None,
+                echo=typer.echo)
 
 
 @app.command("plot")
@@ -337,9 +452,16 @@ def plot_cmd(
     sources = sources or [Path("results")]
     figs = "all" if fig == "all" else tuple(f.strip() for f in fig.split(","))
     target = out if out is not None else default_out(sources)
+    created = [p for p in (target, *target.parents) if not p.exists()]  # removed again if nothing is drawn
     if out is not None or all(Path(s).is_dir() for s in sources):  # the default SOURCE/figures only in a directory
         ensure_writable_dir(target)
-    plot(sources, target, figs, echo=typer.echo)
+    try:
+        plot(sources, target, figs, echo=typer.echo)
+    except RisjamError:
+        for p in created:  # leaf first: only the empty directories this command made
+            if p.is_dir() and not any(p.iterdir()):
+                p.rmdir()
+        raise
 
 
 REPRODUCE_OUT = Path("risjam-runs")
@@ -394,6 +516,8 @@ def sweep_cmd(
     grid: Annotated[Optional[List[str]], typer.Option("--grid", help="key=v1,v2,... (repeatable: product).")] = None,
     vary: Annotated[Optional[List[str]], typer.Option("--vary", help="key=v1,v2,... one key at a time around the "
                                                       "defaults (repeatable).")] = None,
+    point: Annotated[Optional[List[str]], typer.Option("--point", help="An explicit point key=v,key=v, or 'paper' "
+                                                       "(no key) (repeatable; joins the --vary points).")] = None,
     profile: ProfileOpt = DEFAULT_PROFILE,
     episodes: EpisodesOpt = None,
     seeds: SeedsOpt = None,
@@ -407,12 +531,12 @@ def sweep_cmd(
     hp: HpOpt = None,
 ) -> None:
     """Grid sweep over scenario keys / hyperparameters x systems x seeds; resumable; writes OUT/sweep.csv."""
-    from risjam.experiments.sweep import parse_axes, parse_systems, run_sweep_grid
+    from risjam.experiments.sweep import parse_axes, parse_points, parse_systems, run_sweep_grid
 
     chosen = parse_systems(systems)
     axes_grid, axes_vary = parse_axes(grid, "--grid"), parse_axes(vary, "--vary")
-    if not axes_grid and not axes_vary:
-        raise RisjamError("sweep needs at least one --grid or --vary key=v1,v2,...")
+    if not axes_grid and not axes_vary and not point:
+        raise RisjamError("sweep needs at least one --grid or --vary key=v1,v2,... or --point key=v,key=v")
     prof = _profile(profile, episodes, seeds)
     _positive_count(test_episodes, "--test-episodes", "test episodes")
     _positive_count(workers, "--workers", "workers")
@@ -420,12 +544,14 @@ def sweep_cmd(
         prof = prof.replace(test_episodes=test_episodes)
     durations_s = _durations(durations)
     overrides, hps = _kv(set_, "--set"), _kv(hp, "--hp")
+    explicit = parse_points(point, "--point", hps)
     from risjam.scenario import load_scenario
 
     load_scenario(overrides)
     ensure_writable_dir(out)
     run_sweep_grid(chosen, axes_grid, axes_vary, prof, out, durations_s=durations_s, scenario_overrides=overrides,
-                   hp_overrides=hps, executor=executor, address=address, max_workers=workers, echo=typer.echo)
+                   hp_overrides=hps, executor=executor, address=address, max_workers=workers, echo=typer.echo,
+                   explicit_points=explicit)
 
 
 beyond_app = typer.Typer(no_args_is_help=True,
@@ -435,14 +561,15 @@ ResultsOpt = Annotated[Path, typer.Option("--results", help="A results directory
                                                             "directory.")]
 RunOpt = Annotated[Optional[List[Path]], typer.Option("--run", help="A run directory (repeatable); replaces the runs "
                                                                     "of --results.")]
-BeyondOutOpt = Annotated[Optional[Path], typer.Option("--out", help="Directory for the CSV (default: --results).")]
+BeyondOutOpt = Annotated[Optional[Path], typer.Option("--out", help="Directory for the CSV (default: --results, "
+                                                                    "but the committed reproduction only when named).")]
 BeyondEpisodesOpt = Annotated[int, typer.Option("--episodes", help="Test episodes per setting.")]
 DurationOpt = Annotated[float, typer.Option("--duration", help="Mission duration T, s.")]
 
 
 def _beyond(name: str, results: Path, runs: Optional[List[Path]], out: Optional[Path], episodes: int,
             duration: float, **kw) -> None:
-    from risjam.experiments.beyond import EXPERIMENTS
+    from risjam.experiments.beyond import EXPERIMENTS, default_out
 
     _positive_count(episodes, "--episodes", "test episodes")
     if not duration > 0:
@@ -450,7 +577,7 @@ def _beyond(name: str, results: Path, runs: Optional[List[Path]], out: Optional[
     if not runs and not results.is_dir():
         raise RisjamError(f"--results {results}: no such directory")
     source = list(runs) if runs else results
-    target = out or results
+    target = default_out(results, out)
     ensure_writable_dir(target)
     typer.echo(f"wrote {EXPERIMENTS[name](source, target, episodes=episodes, duration_s=duration, **kw)}")
 
@@ -545,6 +672,28 @@ def beyond_ris_size_cmd(
         load_scenario(n_x=nx, n_y=ny)  # one-line error naming n_x / n_y
     refs = _values(references, "--references", str, "a reference system") if references.strip() else []
     _beyond("ris-size", results, run, out, episodes, duration, shapes=parsed, references=refs)
+
+
+results_app = typer.Typer(no_args_is_help=True, help="Maintain a results directory (the committed reproduction).")
+app.add_typer(results_app, name="results")
+
+
+@results_app.command("compact")
+@user_errors
+def results_compact_cmd(
+    directory: Annotated[Path, typer.Argument(help="A results directory (e.g. results), converted in place.")],
+) -> None:
+    """Convert a results directory in place to the light layout, changing no number: every CSV over 128 KiB becomes
+    .csv.gz (removed only after it reads back equal), and the gathered train / test tables at its top are removed
+    once they equal what is gathered from its runs/ (listed in gathered.json)."""
+    import time
+
+    from risjam.experiments.gather import compact
+
+    start = time.monotonic()
+    done = compact(directory, echo=typer.echo)
+    typer.echo(f"compacted {directory}: {len(done.compressed)} compressed, {len(done.removed)} gathered duplicates "
+               f"removed, {len(done.kept)} kept, in {time.monotonic() - start:.1f} s")
 
 
 def main() -> None:  # pragma: no cover

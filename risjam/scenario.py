@@ -58,6 +58,8 @@ class Scenario:
     p_jam_dbm: float
     ju_rician: str
     ris_fading: str
+    ris_min_distance_m: float
+    evm: float
     # jammer motion (test-time extension; "static" is the paper's fixed jammer)
     jammer_motion: str
     jammer_speed_mps: float
@@ -114,6 +116,11 @@ class Scenario:
     @property
     def pitch_max_rad(self) -> float:
         return math.radians(self.pitch_max_deg)
+
+    @property
+    def sinr_ceiling_db(self) -> float:
+        """10 log10(1/(2κ²)): the SINR the EVM κ = ``evm`` allows as the signal grows (inf for ideal hardware)."""
+        return 10 * math.log10(1.0 / (2.0 * self.evm**2)) if self.evm > 0 else math.inf
 
     @property
     def n_steps(self) -> int:
@@ -194,6 +201,10 @@ def _validate(s: Scenario) -> None:
             raise bad(key, "must be " + " or ".join(repr(c) for c in choices))
     if not 0 <= s.phase_bits <= 16:
         raise bad("phase_bits", "must be 0 (continuous) or 1..16 bits")
+    if not s.ris_min_distance_m >= 0:
+        raise bad("ris_min_distance_m", "must be >= 0 (0: no bound, the paper)")
+    if not 0 <= s.evm < 1:
+        raise bad("evm", "must be in [0, 1) (an EVM of 0.08 is 8 %; 0: ideal hardware, the paper)")
     if s.jammer_speed_mps < 0:
         raise bad("jammer_speed_mps", "must be >= 0")
     if not 0 <= s.jammer_memory <= 1:
@@ -318,7 +329,8 @@ def load_scenario(overrides: Mapping[str, Any] | Iterable[str] | None = None, pa
 #: was trained.  The jammer-motion parameters are no-ops while ``jammer_motion = "static"`` (they take the defaults).
 LEGACY_VALUES: dict[str, Any] = {"z_min_m": -1e9, "ris_fading": "slot", "aoa_sign": "paper", "ju_rician": "bs",
                                  "test_slots": "fixed_delta", "phase_bits": 0, "jammer_motion": "static",
-                                 "jammer_speed_mps": 5.0, "jammer_memory": 0.7, "jammer_patrol_radius_m": 20.0}
+                                 "jammer_speed_mps": 5.0, "jammer_memory": 0.7, "jammer_patrol_radius_m": 20.0,
+                                 "ris_min_distance_m": 0.0, "evm": 0.0}
 
 
 def scenario_from_record(record: Mapping[str, Any]) -> Scenario:
@@ -343,7 +355,8 @@ def scenario_for_test(trained: Scenario, duration_s: float) -> Scenario:
 def as_table(scenario: Scenario) -> list[tuple[str, str]]:
     """(key, value) rows of the resolved scenario plus its derived linear values, for ``risjam scenario show``."""
     rows = [(k, str(v)) for k, v in scenario.to_dict().items()]
-    derived = ("n_elements", "n_steps", "p_bs_w", "p_jam_w", "noise_w", "rho", "beta_ris", "pitch_max_rad")
+    derived = ("n_elements", "n_steps", "p_bs_w", "p_jam_w", "noise_w", "rho", "beta_ris", "pitch_max_rad",
+               "sinr_ceiling_db")
     rows += [(f"{k} (derived)", f"{getattr(scenario, k):.6g}") for k in derived]
     return rows
 

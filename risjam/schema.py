@@ -19,6 +19,7 @@ The beyond-the-paper tables use the same names (``beyond_phase_bits`` also keeps
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from risjam.atomic import atomic_write_text
+from risjam.atomic import atomic_write_bytes
 from risjam.errors import RisjamError
 
 
@@ -42,6 +43,9 @@ class Table:
     columns: dict[str, str]  # column -> pandas dtype ("int64", "float64", "string")
     key: tuple[str, ...]
     doc: str
+    #: float columns added after files of the table were committed: a file without one still reads (the column is
+    #: filled with NaN, "not recorded"), and NaN is allowed in them; writers of this version always fill them
+    optional: tuple[str, ...] = ()
 
 
 TRAIN = Table(
@@ -55,9 +59,14 @@ TRAIN = Table(
         "mean_rate": "float64",  # mean of R_U^t over the episode, bit/s/Hz
         "final_distance": "float64",  # ‖q_T − q_F‖ at the end of the episode, m
         "steps": "int64",  # slots in the episode
+        # collapse diagnostics, optional (NaN when read from a file written before them, e.g. the committed results);
+        # saturation counts |mu| >= 0.99, i.e. pre-tanh |x| >= 2.65, of the noise-free actor output, in warm-up too
+        "saturation": "float64",  # fraction of the episode's (slot, action component) with abs(mu(s)) >= 0.99, in [0, 1]
+        "closest_ris_m": "float64",  # closest approach to the RIS: min over slots t = 1..T_w of ‖q_t − q_R‖, m
     },
     ("algo", "n_elements", "seed", "episode"),
     "One row per (system, seed, training episode).",
+    optional=("saturation", "closest_ris_m"),
 )
 
 TEST_EPISODES = Table(
@@ -139,9 +148,10 @@ def sweep_table(keys: tuple[str, ...] | list[str]) -> Table:
 
 def read_sweep(path: str | os.PathLike) -> pd.DataFrame:
     """Read and validate a ``sweep.csv``; its swept keys are the columns before ``point``."""
-    path = Path(path)
-    if not path.is_file():
-        raise RisjamError(f"missing sweep CSV: {path}")
+    found = table_file(path)
+    if found is None:
+        raise RisjamError(f"missing sweep CSV: {Path(path)}")
+    path = found
     try:
         header = list(pd.read_csv(path, nrows=0).columns)
     except Exception as exc:  # pandas raises many types for corrupt files
@@ -168,10 +178,11 @@ def _as_bool(col: pd.Series, name: str) -> pd.Series:
 
 def coerce(df: pd.DataFrame, table: Table) -> pd.DataFrame:
     """Return ``df`` with exactly the table's columns, in order, cast to their dtypes."""
-    missing = [c for c in table.columns if c not in df.columns]
+    missing = [c for c in table.columns if c not in df.columns and c not in table.optional]
     if missing:
         raise RisjamError(f"{table.name} table lacks columns {missing}")
-    out = df[list(table.columns)].reset_index(drop=True)
+    absent = [c for c in table.optional if c not in df.columns]
+    out = (df.assign(**{c: np.nan for c in absent}) if absent else df)[list(table.columns)].reset_index(drop=True)
     for c in (c for c, d in table.columns.items() if d == "bool"):
         out[c] = _as_bool(out[c], c)
     return out.astype(table.columns)
@@ -190,7 +201,7 @@ def recorded_jammer(path: str | os.PathLike) -> tuple[float, float] | None:
     run's ``config.json`` one directory up; None if neither exists."""
     path = Path(path)
     marks = path.parent / "landmarks.csv"
-    if marks.is_file():
+    if has_table(marks):
         lm = read_table(marks, LANDMARKS)
         row = lm[lm["name"] == "jammer"]
         if len(row):
@@ -214,7 +225,7 @@ def validate(df: pd.DataFrame, table: Table, where: str = "") -> pd.DataFrame:
         raise RisjamError(f"{where}: a column has the wrong type ({exc})") from None
     except RisjamError as exc:
         raise RisjamError(f"{where}: {exc}") from None
-    nan_cols = [c for c in out.columns if out[c].isna().any()]
+    nan_cols = [c for c in out.columns if c not in table.optional and out[c].isna().any()]
     if nan_cols:
         raise RisjamError(f"{where}: NaN in columns {nan_cols}")
     if out.duplicated(list(table.key)).any():
@@ -222,15 +233,49 @@ def validate(df: pd.DataFrame, table: Table, where: str = "") -> pd.DataFrame:
     return out
 
 
+#: a table whose CSV text is larger than this (bytes) is written gzip-compressed, as ``<name>.csv.gz``: the large
+#: test and training tables of a paper-size run (a repository's size limits), never the small ones of a smoke run
+COMPRESS_ABOVE = 128 * 1024
+GZ = ".gz"
+
+
+def plain_path(path: str | os.PathLike) -> Path:
+    """``X.csv`` for ``X.csv`` or ``X.csv.gz``: the name a table is asked for by."""
+    path = Path(path)
+    return path.with_name(path.name[: -len(GZ)]) if path.name.endswith(GZ) else path
+
+
+def table_file(path: str | os.PathLike) -> Path | None:
+    """The file holding the table ``path`` names (``X.csv`` or ``X.csv.gz``, asked for by either name): the
+    compressed one if it exists, else the plain one; None if neither exists."""
+    plain = plain_path(path)
+    packed = plain.with_name(plain.name + GZ)
+    return next((p for p in (packed, plain) if p.is_file()), None)
+
+
+def has_table(path: str | os.PathLike) -> bool:
+    """Whether the table ``path`` names exists as ``X.csv`` or ``X.csv.gz``."""
+    return table_file(path) is not None
+
+
+def csv_bytes(text: str, compress: bool) -> bytes:
+    """The bytes of a CSV file: ``text``, or gzip of it with no file name and mtime 0 in the header, so the same
+    numbers always give the same bytes (RFC 1952 header: no FNAME, MTIME = 0)."""
+    data = text.encode()
+    return gzip.compress(data, compresslevel=6, mtime=0) if compress else data
+
+
 def read_table(path: str | os.PathLike, table: Table, jammer: tuple[float, float] | None = None) -> pd.DataFrame:
-    """Read and validate one CSV; a missing or corrupt file raises :class:`RisjamError`.
+    """Read and validate one CSV (``X.csv`` or ``X.csv.gz``, asked for by either name); a missing or corrupt file
+    raises :class:`RisjamError`.
 
     A test table written before the ``nominal`` column existed gets it derived from ``jammer`` (x, y) or, by default,
     from :func:`recorded_jammer`.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise RisjamError(f"missing {table.name} CSV: {path}")
+    found = table_file(path)
+    if found is None:
+        raise RisjamError(f"missing {table.name} CSV: {Path(path)}")
+    path = found
     try:
         df = pd.read_csv(path)
     except Exception as exc:  # pandas raises many types for corrupt files
@@ -244,12 +289,23 @@ def read_table(path: str | os.PathLike, table: Table, jammer: tuple[float, float
     return validate(df, table, where=str(path))
 
 
-def write_table(df: pd.DataFrame, path: str | os.PathLike, table: Table) -> Path:
-    """Validate and write atomically (temp file in the same directory, then ``os.replace``)."""
-    path = Path(path)
-    out = validate(df, table, where=str(path))
-    atomic_write_text(path, out.to_csv(index=False, float_format="%.10g"))
-    return path
+def write_table(df: pd.DataFrame, path: str | os.PathLike, table: Table, compress: bool | None = None) -> Path:
+    """Validate and write atomically (temp file in the same directory, then ``os.replace``); return the file written.
+
+    ``path`` names ``X.csv``; the file is ``X.csv.gz`` (:func:`csv_bytes`) when ``compress``, by default when the CSV
+    text exceeds :data:`COMPRESS_ABOVE`.  The other form of the table, if present, is removed after the write, so
+    a reader finds the new table whole and only it.
+    """
+    plain = plain_path(path)
+    out = validate(df, table, where=str(plain))
+    unrecorded = [c for c in table.optional if out[c].isna().all()]  # a table of old files stays as it was written
+    text = (out.drop(columns=unrecorded) if unrecorded else out).to_csv(index=False, float_format="%.10g")
+    compress = len(text) > COMPRESS_ABOVE if compress is None else compress
+    target, other = (plain.with_name(plain.name + GZ), plain) if compress else (plain, plain.with_name(plain.name + GZ))
+    atomic_write_bytes(target, csv_bytes(text, compress))
+    if other.is_file():
+        other.unlink()
+    return target
 
 
 # --- beyond the paper (risjam.experiments.beyond, Figs 12-15): test-time experiments, one row per test episode ---
@@ -511,3 +567,47 @@ FINDINGS_RIS_SIZE = Table(
 )
 
 FINDINGS_TABLES = {t.name: t for t in (FINDINGS_CSI, FINDINGS_PHASE_BITS, FINDINGS_JAMMER_MOTION, FINDINGS_RIS_SIZE)}
+
+# --- risjam compare (risjam.experiments.compare): a user's systems against each committed one (compare.csv) ---
+COMPARE = Table(
+    "compare",
+    {
+        "system_a": "string",  # a system of the compared runs, "<algo or label> N=<n>"
+        "run": "string",  # the run directory it was read from
+        "system_b": "string",  # a system of the results directory (e.g. "td3 N=20")
+        "metric": "string",  # mean_rate (higher is better) | final_distance (lower) | reached (higher; a fraction)
+        "duration_s": "float64",  # mission duration T
+        "seeds_a": "int64",  # training seeds behind A / B
+        "seeds_b": "int64",
+        "episodes_a": "int64",  # test episodes per seed at T (the smallest over seeds)
+        "episodes_b": "int64",
+        "mean_a": "float64",  # mean over seeds of the per-seed mean test metric, nominal jammer
+        "mean_b": "float64",
+        "diff": "float64",  # mean_a - mean_b
+        "ci_lo": "float64",  # 95 % two-stage bootstrap CI of diff (claims.py); -inf/inf if a learned side has 1 seed
+        "ci_hi": "float64",
+        "p_better": "float64",  # P(a seed of A beats a seed of B in the metric's better direction), ties 1/2
+        "verdict": "string",  # Better | Worse | Inconclusive: the REPORT's rule (CI excludes 0) in that direction
+    },
+    ("system_a", "run", "system_b", "metric", "duration_s"),
+    "One row per (compared system, committed system, metric, T): A - B, its CI, P(A better), verdict.",
+)
+
+# --- where each system earns its rate (risjam.experiments.findings.ris_proximity): distance to the RIS point q_R ---
+RIS_PROXIMITY = Table(
+    "ris_proximity",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",  # training seed of the policy
+        "duration_s": "float64",  # mission duration T
+        "episodes": "int64",  # trajectory episodes behind the row (nominal jammer)
+        "closest_m": "float64",  # min over those episodes and slots of ||q_t - q_R||, m
+        "share_2m": "float64",  # fraction of the summed rate earned in slots within 2 m of q_R
+        "share_5m": "float64",  # within 5 m
+        "share_10m": "float64",  # within 10 m
+        "share_20m": "float64",  # within 20 m
+    },
+    ("algo", "n_elements", "seed", "duration_s"),
+    "Per system, seed and T: the flight's closest approach to the RIS and the share of its rate earned near it.",
+)

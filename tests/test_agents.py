@@ -253,3 +253,57 @@ def test_ensemble_equals_independent_single_seed_runs():
             a = getattr(ens, name).flat.view(ens.S, -1)[i]
             torch.testing.assert_close(a, getattr(single, name).flat, rtol=1e-5, atol=1e-5)
         assert [r["episode_reward"] for r in rows] == pytest.approx([r["episode_reward"] for r in ens_rows if r["seed"] == s], rel=1e-5)
+
+
+@pytest.mark.parametrize("var", [0.2, 1.0])
+def test_target_policy_smoothing_noise_is_clipped(var):
+    """TD3's target-policy smoothing noise clip(eps, -c, c), eps ~ N(0, sigma^2) (Sec. IV-C), as drawn for training:
+    never beyond c = target_noise_clip, and exactly +-c with probability 2 Phi(-c / sigma) (a clamp, not a
+    rescale or a redraw); inside (-c, c) it is the normal's scale."""
+    from scipy.stats import norm, truncnorm
+
+    cfg = config_for("td3", {"batch_size": "64", "target_noise_var": str(var)})
+    noise = TD3Ensemble(3, 4, cfg, seeds=[0, 1]).draw_episode_noise(200)["target"].numpy().ravel()
+    c, sigma = cfg.target_noise_clip, cfg.target_std
+    assert c == 0.5 and sigma == pytest.approx(math.sqrt(var))
+    assert np.abs(noise).max() <= c
+    at_clip = np.isclose(np.abs(noise), c, rtol=0, atol=1e-7)
+    p = 2 * norm.cdf(-c / sigma)
+    assert abs(at_clip.mean() - p) < 5 * math.sqrt(p * (1 - p) / noise.size)  # 102 400 draws
+    inner = noise[~at_clip]
+    assert inner.std() == pytest.approx(truncnorm(-c / sigma, c / sigma, scale=sigma).std(), rel=0.02)
+
+
+@pytest.mark.parametrize("lam", [0.0, 0.05])
+def test_actor_gradient_with_pre_activation_penalty_matches_autograd(lam):
+    """The hand-written actor backward of one update, with the rlkit penalty lam * mean_i ||x_i||^2 on the pre-tanh
+    outputs x (``pre_activation_weight``), equals autograd of -mean_i Q_1(s_i, tanh x_i) + that penalty."""
+    cfg = config_for("ddpg", {"batch_size": "16", "pre_activation_weight": str(lam)})  # policy delay 1: actor steps
+    agent = TD3Ensemble(7, 5, cfg, seeds=[3, 4])
+    _fill(agent, 40)
+    agent.actor.b[-1].add_(2.0)  # push the outputs towards saturation so that the penalty matters
+    actor_before = [(W.clone(), b.clone()) for W, b in zip(agent.actor.W, agent.actor.b)]
+    u = agent.draw_episode_noise(1)["sample"][0]
+    batch = agent.replay.sample(u)
+    agent.update(u, None)  # critic step, then the actor's gradient (left in agent.actor.grad) and its step
+    for s in range(2):
+        obs = batch[s, :, :7]
+        Ws = [W[s].clone().requires_grad_() for W, _ in actor_before]
+        bs = [b[s].clone().requires_grad_() for _, b in actor_before]
+        h = obs
+        for i, (W, b) in enumerate(zip(Ws, bs)):
+            h = h @ W + b
+            if i < len(Ws) - 1:
+                h = torch.relu(h)
+        x = h
+        q_in = torch.cat([obs, torch.tanh(x)], 1)
+        q = q_in
+        for i, (W, b) in enumerate(zip(agent.critic.W, agent.critic.b)):  # critic 1 of seed s (after its step)
+            q = q @ W[s] + b[s]
+            if i < len(agent.critic.W) - 1:
+                q = torch.relu(q)
+        loss = -q.mean() + lam * (x ** 2).sum(dim=1).mean()
+        loss.backward()
+        for i in range(len(Ws)):
+            torch.testing.assert_close(agent.actor.gW[i][s], Ws[i].grad, rtol=1e-4, atol=1e-6)
+            torch.testing.assert_close(agent.actor.gb[i][s], bs[i].grad, rtol=1e-4, atol=1e-6)

@@ -288,3 +288,47 @@ def test_episode_key_reaches_every_link():
     for k in ("h_bu", "h_ju", "h_br", "h_jr"):
         assert not np.array_equal(res.channels[k][0], res.channels[k][1]), k
         np.testing.assert_array_equal(res.channels[k][0], res.channels[k][2])
+
+
+# --- random streams ---------------------------------------------------------------------------------------------------
+#: the documented stream ids (risjam.sim.batch's docstring): episode i's link L draws from
+#: numpy.random.default_rng((*key_i, 0x5EED, id_L)); B-U, J-U, B-R, J-R fading in chunks of 64 slots
+DOCUMENTED_IDS = {"start": 0, "bu": 1, "ju": 2, "br": 3, "jr": 4, "jammer": 5}
+
+
+def _doc_cscg(key: tuple[int, ...], link: str, shape: tuple[int, ...]) -> np.ndarray:
+    """CSCG(0, 1) draws of one link, recomputed from its documented id: standard normals, re/im interleaved, / sqrt 2."""
+    z = np.random.default_rng((*key, 0x5EED, DOCUMENTED_IDS[link])).standard_normal((*shape, 2)) * math.sqrt(0.5)
+    return z[..., 0] + 1j * z[..., 1]
+
+
+@pytest.mark.parametrize("ris_fading", ["slot", "episode"])
+def test_each_link_draws_from_its_documented_stream(ris_fading):
+    """The start jitter and each link's fading are the draws of that link's documented stream id (70 slots: across
+    a chunk boundary), so the links cannot silently trade streams (which would break the common random numbers
+    across systems); a moving jammer's track comes from id 5."""
+    from risjam.sim import channels as ch
+
+    key, steps, chunk = (5, 2), 70, 64
+    sc = load_scenario(ris_fading=ris_fading, N=10)
+    n = sc.n_elements
+    sim = BatchSim(sc)
+    sim.reset([key])
+    jitter = np.random.default_rng((*key, 0x5EED, 0)).uniform(-sc.start_jitter_m, sc.start_jitter_m, 3)
+    np.testing.assert_array_equal(sim.q[0], sc.q_start + jitter)
+    per_slot = {k: _doc_cscg(key, k, (2, chunk, w)) for k, w in (("bu", 1), ("ju", 1), ("br", n), ("jr", n))}
+    held = {k: _doc_cscg(key, k, (n,)) for k in ("br", "jr")}
+    acc = np.random.default_rng(3).uniform(-1, 1, (steps, 1, sim.action_dim))
+    for t in range(1, steps + 1):
+        res = sim.step(acc[t - 1])
+        w = {k: d[t // chunk, t % chunk][None] for k, d in per_slot.items()}  # slot 0 is the reset's
+        if ris_fading == "episode":
+            w.update({k: d[None] for k, d in held.items()})
+        expect = ch.channels_from_draws(res.position, sc, w)
+        for k in CH_KEYS:
+            np.testing.assert_allclose(res.channels[k], expect[k], rtol=1e-12, atol=0, err_msg=f"{k} slot {t}")
+    moving = load_scenario(jammer_motion="patrol")
+    sim = BatchSim(moving)
+    sim.reset([key])
+    track = ch.jammer_track(moving, [np.random.default_rng((*key, 0x5EED, 5))], moving.n_steps)[0]
+    np.testing.assert_array_equal(sim.jammer_position[0], track[0])

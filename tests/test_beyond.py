@@ -1,13 +1,12 @@
 """Beyond the paper (Figs 12-15): CSI-error model, quantiser, moving jammer, the four experiments and their CLI.
 
 References are independent of the code under test: closed forms (Gauss-Markov variance, circle geometry), Monte
-Carlo means of the simulator's own fading, the static-jammer code path for the moving jammer's channels, a digest of
-the simulator's outputs recorded before the new keys existed, and Dinkelbach's ``optimal_phases`` called directly.
+Carlo means of the simulator's own fading, the static-jammer code path for the moving jammer's channels, numbers
+summarising the simulator's outputs recorded before the new keys existed (compared to rounding), and Dinkelbach's ``optimal_phases`` called directly.
 """
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -198,32 +197,95 @@ def test_moving_jammer_channels_follow_it():
     assert np.linalg.norm(track[steps] - track[0]) > 1.0
 
 
-def _digest(sc, steps=40, keys=((3, 1), (3, 2), 7)):
+_OUTPUTS = ("obs", "reward", "sinr", "position", "theta", *CH_KEYS)
+
+
+def _outputs(sc, steps=40, keys=((3, 1), (3, 2), 7)) -> dict[str, np.ndarray]:
+    """BatchSim's outputs over a fixed random-action episode, per quantity flattened to float64 (complex: re then
+    im)."""
     sim = BatchSim(sc)
-    h = hashlib.sha256()
-    h.update(sim.reset(list(keys)).tobytes())
+    out = {n: [] for n in _OUTPUTS}
+    out["obs"].append(sim.reset(list(keys)))
     rng = np.random.default_rng(11)
     for _ in range(steps):
         r = sim.step(rng.uniform(-1, 1, (len(keys), sim.action_dim)))
-        for a in (r.obs, r.reward, r.sinr, r.position, r.theta, *(r.channels[k] for k in CH_KEYS)):
-            h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()[:16]
+        for n, a in zip(_OUTPUTS, (r.obs, r.reward, r.sinr, r.position, r.theta, *(r.channels[k] for k in CH_KEYS))):
+            out[n].append(np.asarray(a))
+    flat = {}
+    for n, parts in out.items():
+        x = np.concatenate([np.atleast_1d(p).astype(np.complex128).ravel() for p in parts])
+        flat[n] = np.concatenate([x.real, x.imag])
+    return flat
 
 
-#: digests of BatchSim's outputs recorded with the code before jammer_motion existed (same machine type; numpy's
-#: float64 arithmetic is deterministic) -- the static jammer must reproduce them bit for bit
-GOLDEN_DIGESTS = {(): "131507f2162bb809", (("ris_fading", "slot"), ("N", 40)): "c25992c08bf64664",
-                  (("ris", False),): "586d0c7b2957d886", (("phase_bits", 2),): "397333e9bc813dbb"}
+def _summary(flat: dict[str, np.ndarray]) -> dict[str, tuple[float, float]]:
+    """Per quantity: a random linear functional sum(u x) (u ~ U(-1, 1), fixed) and the scale sum |x|."""
+    return {n: (float(np.sum(x * np.random.default_rng(0).uniform(-1, 1, x.size))), float(np.sum(np.abs(x))))
+            for n, x in flat.items()}
 
 
-@pytest.mark.parametrize("overrides", list(GOLDEN_DIGESTS))
+#: _summary of BatchSim's outputs, computed with the code before jammer_motion existed (commit b36ec2f^, whose
+#: sha256 digests of the same outputs the current code reproduced bit for bit on the machine that recorded them).
+#: Stored as numbers, not a hash: float64 results differ in the last bits across CPUs (numpy dispatches its loops
+#: and transcendentals to AVX-512, AVX2 or baseline SIMD kernels).
+LEGACY_SUMMARY = {
+    (): {
+        "obs": (-39.7977412338177, 696.6271669657806), "reward": (27.17744860760388, 142.2048806785),
+        "sinr": (176.72414885878337, 352.96439465477386), "position": (-3120.178966475204, 35965.43095746918),
+        "theta": (-22.81750981408795, 3744.2895485791732), "h_bu": (4.450184271171721e-05, 0.00035908624000478893),
+        "h_ju": (3.505802637617692e-05, 0.00048000930749118756), "h_br": (5.71695086546125e-06, 0.1896234303485485),
+        "h_jr": (0.0009984277187811569, 0.11811939410291364), "h_ru": (-0.0024310575996644365, 0.32459538501862845),
+    },
+    (("ris_fading", "slot"), ("N", 40)): {
+        "obs": (-40.272183705110244, 696.9729996452661), "reward": (27.668825936152096, 145.55278001203675),
+        "sinr": (162.58243340102874, 330.8746280098861), "position": (-3111.9175182093145, 35941.01508868007),
+        "theta": (111.18615328238442, 7449.998131998155), "h_bu": (4.48190240644868e-05, 0.00036039981614323743),
+        "h_ju": (3.5344594791291854e-05, 0.00048219903302624086),
+        "h_br": (-0.0006046184785627714, 0.41447705376606225), "h_jr": (-0.0022626563898396415, 0.24876671142895063),
+        "h_ru": (-0.004907809747921337, 0.6511767563164041),
+    },
+    (("ris", False),): {
+        "obs": (-40.050444467964304, 696.7946525522275), "reward": (26.923643821326174, 141.44828813477378),
+        "sinr": (166.25902933083557, 336.97268901600523), "position": (-3124.919763007476, 35937.83644248123),
+        "theta": (0.0, 0.0), "h_bu": (4.45166806371723e-05, 0.0003593845709020107),
+        "h_ju": (3.507704798601101e-05, 0.0004806540105219679), "h_br": (0.0, 0.0), "h_jr": (0.0, 0.0),
+        "h_ru": (0.0, 0.0),
+    },
+    (("phase_bits", 2),): {
+        "obs": (-39.71296107655472, 696.5976331728241), "reward": (27.181725271958598, 142.11761814714035),
+        "sinr": (173.8151776559066, 349.0965182445442), "position": (-3120.178966475204, 35965.43095746918),
+        "theta": (-8.451552705650734, 3732.212072464674), "h_bu": (4.450184271171721e-05, 0.00035908624000478893),
+        "h_ju": (3.505802637617692e-05, 0.00048000930749118756), "h_br": (5.71695086546125e-06, 0.1896234303485485),
+        "h_jr": (0.0009984277187811569, 0.11811939410291364), "h_ru": (-0.0024310575996644365, 0.32459538501862845),
+    },
+}
+#: |change| <= SUMMARY_RTOL * sum |x|. Measured here: forcing numpy's baseline kernels (NPY_DISABLE_CPU_FEATURES=
+#: X86_V3) moves these by <= 1.4e-18 sum|x| (a few ulps in a few entries); a real change (a swapped random stream,
+#: a moved jammer, one slot's phases off) moves them by O(1e-3..1) sum|x|.
+SUMMARY_RTOL = 1e-12
+
+
+def _assert_matches_legacy(flat: dict[str, np.ndarray], legacy: dict[str, tuple[float, float]]) -> None:
+    for n, (f, s) in _summary(flat).items():
+        f0, s0 = legacy[n]
+        assert abs(f - f0) <= SUMMARY_RTOL * s0 and abs(s - s0) <= SUMMARY_RTOL * s0, (n, f, f0, s, s0)
+
+
+@pytest.mark.numeric
+@pytest.mark.parametrize("overrides", list(LEGACY_SUMMARY))
 def test_static_jammer_reproduces_the_simulator_bit_for_bit(overrides):
-    sc = load_scenario({"zeta": 1.0, **dict(overrides)})  # the digests were recorded at zeta = 1 (it enters the reward)
-    assert _digest(sc) == GOLDEN_DIGESTS[overrides]
+    """The static jammer reproduces the simulator before jammer_motion existed: to rounding against the stored
+    numbers (recorded on another machine), bit for bit between the code paths of this process (the jammer keys'
+    legacy values, ignored motion parameters, a record without the keys)."""
+    sc = load_scenario({"zeta": 1.0, **dict(overrides)})  # recorded at zeta = 1 (it enters the reward)
+    ref = _outputs(sc)
+    _assert_matches_legacy(ref, LEGACY_SUMMARY[overrides])
     params = dict(jammer_speed_mps=9.0, jammer_memory=0.1, jammer_patrol_radius_m=3.0)  # ignored when static
-    assert _digest(sc.replace(jammer_motion="static", **params)) == GOLDEN_DIGESTS[overrides]
     record = {k: v for k, v in sc.to_dict().items() if not k.startswith("jammer_")}  # (zeta = 1 recorded)
-    assert _digest(scenario_from_record(record)) == GOLDEN_DIGESTS[overrides]  # a run recorded before the keys
+    for other in (sc.replace(jammer_motion="static", **params), scenario_from_record(record)):
+        again = _outputs(other)
+        for n in _OUTPUTS:
+            np.testing.assert_array_equal(again[n], ref[n])
     assert {k: LEGACY_VALUES[k] for k in sc.to_dict() if k.startswith("jammer_")} == {
         k: v for k, v in load_scenario().to_dict().items() if k.startswith("jammer_")}
 
@@ -261,7 +323,7 @@ def _key(df):
 
 
 def test_experiments_end_to_end(tiny, tmp_path):
-    from risjam.figures import render
+    from risjam.experiments.plot import render
 
     out = tmp_path / "res"
     out.mkdir()
@@ -309,9 +371,9 @@ def test_render_all_draws_the_beyond_figures_only_where_their_table_exists(tiny,
     render_mod = sys.modules["risjam.figures.render"]
     monkeypatch.setattr(render_mod, "FIGURES", {f: render_mod.FIGURES[f] for f in ("13", "14")})
     beyond.run_phase_bits(tiny, tmp_path, bits=(0,), episodes=2)
-    assert sorted(p.name for p in render_mod.render(tmp_path, tmp_path / "f", "all")) == ["fig13.pdf", "fig13.png"]
+    assert sorted(p.name for p in __import__("risjam.experiments.plot", fromlist=["render"]).render(tmp_path, tmp_path / "f", "all")) == ["fig13.pdf", "fig13.png"]
     with pytest.raises(RisjamError, match="fig14.*beyond_jammer_motion"):
-        render_mod.render(tmp_path, tmp_path / "g", "14")  # asked for by id, a missing table is an error
+        __import__("risjam.experiments.plot", fromlist=["render"]).render(tmp_path, tmp_path / "g", "14")  # asked for by id, a missing table is an error
 
 
 def test_crossover_helper():
@@ -356,7 +418,8 @@ def test_beyond_cli_rejects_bad_values(tmp_path, args, needles):
 def test_beyond_cli_bad_sources(tmp_path):
     _user_error(runner.invoke(app, ["beyond", "csi", "--results", str(tmp_path / "nope")]), "nope")
     _user_error(runner.invoke(app, ["beyond", "phase-bits", "--results", str(tmp_path)]), "runs/")
-    _user_error(runner.invoke(app, ["beyond", "phase-bits", "--run", str(tmp_path)]), "config.json")
+    _user_error(runner.invoke(app, ["beyond", "phase-bits", "--run", str(tmp_path), "--out", str(tmp_path / "o")]),
+                "config.json")
 
 
 def test_beyond_cli_happy_path(tiny, tmp_path):

@@ -322,3 +322,27 @@ def test_report_splice_replaces_only_the_generated_section(results, tmp_path, ca
     with pytest.raises(SystemExit):
         cl.main(["--results", str(results), "--out", str(tmp_path / "c"), "--report", str(bare)])
     assert "has no generated section" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def long_results(tmp_path_factory) -> Path:
+    return make_results(tmp_path_factory.mktemp("claims_long"), train_episodes=250)
+
+
+def test_last_100_episodes_are_exactly_the_last_100(long_results):
+    """"last 100" (the training table and the seed spread) averages episodes E-99..E: 100 of them, not 101."""
+    from risjam.schema import TRAIN, read_table
+
+    train = read_table(long_results / "train.csv", TRAIN)
+    assert train.episode.max() == 250
+    m = measure(long_results)
+    got, spread = m["training"].set_index("system"), m["seeds"]
+    for (algo, n), g in train.groupby(["algo", "n_elements"]):
+        last = g[g.episode.isin(range(151, 251))]
+        assert last.episode.nunique() == 100
+        row = got.loc[f"{algo} N={n}"]
+        assert row.last100_reward == pytest.approx(last.episode_reward.mean(), rel=1e-12)
+        assert row.last100_final_distance == pytest.approx(last.final_distance.mean(), rel=1e-12)
+        per_seed = spread[spread.system == f"{algo} N={n}"].set_index("seed")
+        for seed, gs in last.groupby("seed"):
+            assert per_seed.loc[str(seed), "last100_reward"] == pytest.approx(gs.episode_reward.mean(), rel=1e-12)

@@ -92,7 +92,7 @@ def test_train_test_and_baselines_from_the_cli(tmp_path: Path):
     assert [float(row[0]) for row in rows] == [5.0, 10.0]
     for row in rows:
         e = eps[eps.duration_s == float(row[0])]
-        assert row[1:] == [f"{e.mean_rate.mean():.3f}", f"{e.final_distance.mean():.1f}", f"{e.reached.mean():.0%}"]
+        assert row[1:] == [f"{e.mean_rate.mean():.3f}", f"{e.final_distance.mean():.1f}", f"{e.reached.mean():.2f}"]
     for kind, name in (("no-ris", "baseline1-N0"), ("dinkelbach", "baseline2-N20")):
         r = run("baseline", kind, "--N", "20", *fast)
         assert r.exit_code == 0, r.output

@@ -207,6 +207,7 @@ def test_best_phase_closed_form_matches_dense_search():
     assert np.all(val >= dense.max(1) * (1 - 1e-12))
 
 
+@pytest.mark.numeric
 def test_optimum_lies_in_stationary_family():
     """At the returned optimum v_n = e^{j arg alpha} exp(j angle(conj(a_n) - w conj(b_n))), w = lambda beta / alpha."""
     from risjam.baselines.dinkelbach import _normalise, family_point
@@ -229,7 +230,11 @@ def test_optimum_lies_in_stationary_family():
         fv, fval = family_point(pr, w[:, None])
         ok = _db(res.sinr) < 60  # away from a sharp jammer null the best phi of the family recovers the optimum
         np.testing.assert_allclose(fval[ok, 0], lam[ok], rtol=1e-6)
-        assert np.all(fval[:, 0] <= lam * (1 + 1e-9))  # and never beats it
+        # and never beats it, to the rounding of lambda: |beta|^2 + s sums terms up to (|d| + sum|b_n|)^2, so its
+        # relative error is ~ kappa eps with kappa = (|d| + sum|b_n|)^2 / (|beta|^2 + s) -- ~1 off a null, 2.6e9 on
+        # the 91 dB null of this draw, whose excess here is 2.1e-8 (kappa eps = 5.8e-7) and depends on the CPU's SIMD
+        kappa = (np.abs(pr.d) + np.abs(pr.b).sum(-1)) ** 2 / (abs(be) ** 2 + pr.s)
+        assert np.all(fval[:, 0] <= lam * (1 + 1e-9 + 4 * kappa * np.finfo(float).eps))
 
 
 def test_warm_start_along_trajectory_matches_cold():

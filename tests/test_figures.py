@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from risjam.experiments.plot import render as _render  # reads a results directory, then draws
+
 import os
 from pathlib import Path
 
@@ -67,7 +69,9 @@ def make_results(
                     for ti, (x, y, z), di in zip(t, pos, d, strict=True):
                         steps.append((algo, n, seed, T, *NOMINAL, True, k, ti, x, y, z, 2 + skill, di))
     out.mkdir(parents=True, exist_ok=True)
-    write_table(pd.DataFrame(train, columns=list(TRAIN.columns)), out / "train.csv", TRAIN)
+    base = ["algo", "n_elements", "seed", "episode", "episode_reward", "mean_rate", "final_distance", "steps"]
+    train_df = pd.DataFrame(train, columns=base).reindex(columns=list(TRAIN.columns))  # later columns: NaN
+    write_table(train_df, out / "train.csv", TRAIN)
     write_table(pd.DataFrame(eps, columns=list(TEST_EPISODES.columns)), out / "test_episodes.csv", TEST_EPISODES)
     write_table(pd.DataFrame(steps, columns=list(TEST_STEPS.columns)), out / "test_steps.csv", TEST_STEPS)
     lm = pd.DataFrame(
@@ -99,7 +103,7 @@ def _errorbars(fig) -> int:
 
 
 def test_render_all_writes_nonblank_pngs(results, tmp_path):
-    paths = figures.render(results, tmp_path / "figs", "all")
+    paths = _render(results, tmp_path / "figs", "all")
     names = sorted(p.name for p in paths)
     assert names == sorted(f"fig{i}.{ext}" for i in range(4, 12) for ext in ("pdf", "png"))
     for p in paths:
@@ -120,7 +124,7 @@ def test_fig4_panels_and_curves(tables):
         # per-episode mean, 2 per-seed running averages, their mean, max marker, per-seed 95 %-rise ticks
         assert len(ax.lines) == 6
         assert len(ax.collections) == 2  # two CI bands (2 seeds)
-        assert any(t.get_text().startswith("max-reward ep") for t in ax.texts)
+        assert any(t.get_text().startswith("max reward at episode") for t in ax.texts)
     assert [ax.get_title()[:3] for ax in fig.axes] == ["(a)", "(b)", "(c)", "(d)", "(e)", "(f)"]
 
 
@@ -137,7 +141,7 @@ def test_fig4_per_seed_curves_and_convergence_ticks(tables):
             for _, g in sub.sort_values("episode").groupby("seed")]
     ticks = next(line for line in ax.lines if line.get_marker() == "|")
     assert sorted(np.asarray(ticks.get_xdata()).tolist()) == sorted(conv)
-    note = next(t.get_text() for t in ax.texts if t.get_text().startswith("max-reward ep"))
+    note = next(t.get_text() for t in ax.texts if t.get_text().startswith("max reward at episode"))
     assert f"[{min(conv)}–{max(conv)}]" in note
 
 
@@ -281,7 +285,7 @@ def test_empty_data_raises_naming_figure_and_table(tables):
 
 def test_render_subset_and_missing_table(results, tmp_path):
     out = tmp_path / "figs"
-    paths = figures.render(results, out, ("7", "fig10", 7))
+    paths = _render(results, out, ("7", "fig10", 7))
     assert sorted(p.name for p in paths) == ["fig10.pdf", "fig10.png", "fig7.pdf", "fig7.png"]
     assert sorted(os.listdir(out)) == ["fig10.pdf", "fig10.png", "fig7.pdf", "fig7.png"]
 
@@ -290,14 +294,14 @@ def test_render_subset_and_missing_table(results, tmp_path):
     (partial / "test_episodes.csv").write_bytes((results / "test_episodes.csv").read_bytes())
     out2 = tmp_path / "figs2"
     with pytest.raises(RisjamError, match="fig4.*train"):
-        figures.render(partial, out2, ("7", "4"))  # fig7 is fine, fig4 lacks train.csv
+        _render(partial, out2, ("7", "4"))  # fig7 is fine, fig4 lacks train.csv
     assert not out2.exists() or os.listdir(out2) == []  # nothing written, not even fig7
-    assert [p.name for p in figures.render(partial, out2, "8")] == ["fig8.pdf", "fig8.png"]
+    assert [p.name for p in _render(partial, out2, "8")] == ["fig8.pdf", "fig8.png"]
 
 
 def test_unknown_figure_id(results, tmp_path):
     with pytest.raises(RisjamError, match="'99'"):
-        figures.render(results, tmp_path, ("7", "99"))
+        _render(results, tmp_path, ("7", "99"))
     assert os.listdir(tmp_path) == []
 
 
@@ -371,7 +375,7 @@ def test_render_uses_the_landmark_jammer_as_nominal(tmp_path, monkeypatch):
         return render_mod.fig7(df, jammer=jammer)
 
     monkeypatch.setitem(render_mod.FIGURES, "7", (spy, render_mod.FIGURES["7"][1]))
-    render_mod.render(results, tmp_path / "out", "7")
+    __import__("risjam.experiments.plot", fromlist=["render"]).render(results, tmp_path / "out", "7")
     assert tuple(seen["jammer"]) == NOMINAL
 
 
@@ -429,12 +433,12 @@ def test_replot_of_unchanged_data_is_byte_identical_and_not_rewritten(results, t
     """Figures carry no dates: a re-plot at another time gives the same bytes and leaves the files untouched."""
     out = tmp_path / "figs"
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "1000000000")  # matplotlib's clock for the PDF CreationDate
-    first = figures.render(results, out, ("4", "7"))
+    first = _render(results, out, ("4", "7"))
     before = {p: (p.read_bytes(), p.stat().st_ino, p.stat().st_mtime_ns) for p in first}
     for p in first:
         os.utime(p, ns=(1, 1))  # a re-write would move the mtime
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
-    again = figures.render(results, out, ("4", "7"))
+    again = _render(results, out, ("4", "7"))
     assert again == first
     for p in again:
         data, ino, _ = before[p]
@@ -447,9 +451,10 @@ def test_replot_of_unchanged_data_is_byte_identical_and_not_rewritten(results, t
 
 def test_a_changed_figure_is_rewritten(results, tmp_path):
     out = tmp_path / "figs"
-    figures.render(results, out, "7")
+    _render(results, out, "7")
     (out / "fig7.png").write_bytes(b"stale")
-    from risjam.figures.render import draw, read_results
+    from risjam.experiments.gather import read_results
+    from risjam.figures.render import draw
 
     d = draw(read_results(results), out, "7")
     assert (out / "fig7.png").read_bytes().startswith(b"\x89PNG")
@@ -457,7 +462,8 @@ def test_a_changed_figure_is_rewritten(results, tmp_path):
 
 
 def test_figures_lacking_inputs_are_skipped_with_a_notice(results, tmp_path):
-    from risjam.figures.render import draw, read_results
+    from risjam.experiments.gather import read_results
+    from risjam.figures.render import draw
 
     tables = read_results(results)
     del tables["train"]
@@ -471,3 +477,77 @@ def test_figures_lacking_inputs_are_skipped_with_a_notice(results, tmp_path):
     with pytest.raises(RisjamError, match="fig4: missing train.csv"):
         draw(tables, tmp_path / "figs3", ("4", "7"))  # strict without a notice callback
     assert not (tmp_path / "figs3").exists()
+
+
+def test_bootstrap_bands_and_cis_are_95_percent():
+    """Fig. 4's band (bootstrap_curve_ci) and the error bars (bootstrap_mean_ci) are the 2.5 % and 97.5 % quantiles of
+    the bootstrap means, recomputed here replicate by replicate from the same documented generator."""
+    from risjam.figures.data import BOOT_SEED, bootstrap_curve_ci, bootstrap_mean_ci
+
+    rng = np.random.default_rng(1)
+    curves = rng.normal(size=(5, 7)) * np.arange(1, 6)[:, None]
+    mean, lo, hi = bootstrap_curve_ci(curves, n_boot=400)
+    idx = np.random.default_rng(BOOT_SEED).integers(0, 5, size=(400, 5))
+    means = np.array([[np.mean([curves[s, e] for s in draw]) for e in range(7)] for draw in idx])
+    np.testing.assert_allclose(mean, curves.mean(0), rtol=1e-12)
+    np.testing.assert_allclose(lo, np.quantile(means, 0.025, axis=0), rtol=1e-12)
+    np.testing.assert_allclose(hi, np.quantile(means, 0.975, axis=0), rtol=1e-12)
+    x = rng.normal(size=30)
+    m, lo, hi = bootstrap_mean_ci(x, n_boot=400)
+    draws = np.random.default_rng(BOOT_SEED).integers(0, 30, size=(400, 30))
+    means = np.array([np.mean([x[i] for i in d]) for d in draws])
+    assert (m, lo, hi) == pytest.approx((x.mean(), np.quantile(means, 0.025), np.quantile(means, 0.975)), rel=1e-12)
+
+
+# ------------------------------------------------------------------------------- bring your own agent: labels, counts
+def _labelled(tables, label: str = "my-agent", seeds: int = 1, episodes: int = 3) -> pd.DataFrame:
+    """The committed-like test episodes plus a labelled 1-seed system (a user's agent, or a second TD3 N=20 run)."""
+    ep = tables["test_episodes"]
+    mine = ep[(ep.algo == "td3") & (ep.n_elements == 20) & (ep.seed < seeds) & (ep.episode < episodes)]
+    return pd.concat([ep, mine.assign(algo=label)], ignore_index=True)
+
+
+def test_caption_states_seeds_and_episodes_per_system(tables):
+    """Figs 7-9: a 1-seed, 3-episode agent beside 2-seed, 4-episode systems is named with its own counts."""
+    ep = _labelled(tables)
+    for fn in (figures.fig7, figures.fig8, figures.fig9):
+        title = fn(ep).legends[0].get_title().get_text()
+        assert "2 seeds × 4 test episodes per point (6 systems)" in title, fn.__name__
+        assert "my-agent, N=20: 1 seed × 3 test episodes" in title, fn.__name__
+    assert figures.fig7(tables["test_episodes"]).legends[0].get_title().get_text() == (
+        "2 seeds × 4 test episodes per system and point")
+
+
+def test_two_runs_of_one_algorithm_are_two_legend_entries(tables):
+    ep = _labelled(tables, label="td3-lr3e-4")
+    labels = [t.get_text() for t in figures.fig7(ep).legends[0].get_texts()]
+    assert "TD3, N=20" in labels and "td3-lr3e-4, N=20" in labels and _errorbars(figures.fig7(ep)) == 7
+
+
+def test_b_bit_system_has_its_own_marker():
+    """Figs 7-8 show markers: TD3 N=20 trained at b = 1 must not share TD3 N=20's colour *and* marker."""
+    for algo, n in SYSTEMS:
+        plain, bits = system_style(algo, n), system_style(f"{algo}-b1", n)
+        assert (plain.color, plain.marker) != (bits.color, bits.marker), algo
+        assert bits.label.endswith("trained at b=1")
+
+
+def test_fig10_point_labels_do_not_overlap(tables):
+    """Two systems with nearly the same points: every drawn T label's box is clear of the others."""
+    ep = _labelled(tables, label="td3-copy", seeds=2, episodes=4)
+    fig = figures.fig10(ep)
+    fig.canvas.draw()
+    boxes = [t.get_window_extent() for t in fig.axes[0].texts]
+    assert len(boxes) >= 8
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1:]:
+            assert not a.overlaps(b), (a, b)
+
+
+def test_fig4_short_run_has_whole_episode_ticks(tables):
+    tr = tables["train"]
+    fig = figures.fig4(tr[tr.episode <= 2])
+    fig.canvas.draw()
+    for ax in fig.axes:
+        ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
+        assert ticks and all(float(t).is_integer() for t in ticks), ticks

@@ -28,18 +28,22 @@ MOVED = (-60.0, -60.0)
 
 
 def fake_run(root: Path, algo: str, n: int, seeds=(0,), durations=(5.0, 30.0), jammers=(NOMINAL,), episodes=3,
-             test: str | None = "test", nominal_column: bool = True, profile: str = "smoke") -> Path:
+             test: str | None = "test", nominal_column: bool = True, profile: str = "smoke",
+             q_jammer: tuple[float, float] | None = None) -> Path:
     """A run directory with config.json, train.csv and one test directory (``test=None``: untested)."""
     from risjam.scenario import load_scenario
 
     run = root / f"{algo}-N{n}"
     run.mkdir(parents=True)
     sc = load_scenario({"N": 20} if n == 0 else {"N": n}).to_dict()
+    if q_jammer is not None:
+        sc["q_jammer"] = [*q_jammer, sc["q_jammer"][2]]
     (run / "config.json").write_text(json.dumps({"algo": algo, "n_elements": n, "scenario": sc,
                                                  "profile": get_profile(profile).to_dict()}, default=str))
     rng = np.random.default_rng(len(algo) + n)
     rows = [(algo, n, s, e, float(rng.normal()), 1.0 + rng.random(), 100.0, 300) for s in seeds for e in (1, 2, 3)]
-    write_table(pd.DataFrame(rows, columns=list(TRAIN.columns)), run / "train.csv", TRAIN)
+    base = ["algo", "n_elements", "seed", "episode", "episode_reward", "mean_rate", "final_distance", "steps"]
+    write_table(pd.DataFrame(rows, columns=base).reindex(columns=list(TRAIN.columns)), run / "train.csv", TRAIN)
     (run / "DONE").write_text("")
     if test is None:
         return run
@@ -48,8 +52,9 @@ def fake_run(root: Path, algo: str, n: int, seeds=(0,), durations=(5.0, 30.0), j
         for t in durations:
             for j in jammers:
                 for e in range(episodes):
-                    rate = 1.0 + 0.05 * t + (0.5 if j != NOMINAL else 0.0) + 0.01 * e
-                    eps.append((algo, n, s, t, *j, j == NOMINAL, e, rate, rate * 300, 50.0 - t, 0))
+                    nominal = j == (NOMINAL if q_jammer is None else tuple(q_jammer))
+                    rate = 1.0 + 0.05 * t + (0.0 if nominal else 0.5) + 0.01 * e
+                    eps.append((algo, n, s, t, *j, nominal, e, rate, rate * 300, 50.0 - t, 0))
                 for k in range(10):
                     steps.append((algo, n, s, t, *j, j == NOMINAL, 0, (k + 1) * t / 10, -200 + 30 * k, -100 + 16 * k,
                                   5 + 4 * k, 1.0, 300 - 30 * k))
@@ -102,6 +107,16 @@ def test_old_test_tables_get_nominal_derived_from_the_run_or_the_landmarks(tmp_p
     raw.to_csv(alone / "test_episodes.csv", index=False)
     with pytest.raises(RisjamError, match="no 'nominal' column"):
         read_table(alone / "test_episodes.csv", TEST_EPISODES)
+
+
+def test_nominal_jammer_is_the_runs_q_jammer_x_then_y(tmp_path):
+    """A run's nominal jammer is its scenario's (q_jammer[0], q_jammer[1]) = (x, y): with x != y, the tables
+    gathered from runs written before the nominal column mark exactly the episodes at (x, y), not at (y, x)."""
+    jam, mirrored = (-25.0, -40.0), (-40.0, -25.0)
+    run = fake_run(tmp_path / "runs", "td3", 20, jammers=(jam, mirrored), nominal_column=False, q_jammer=jam)
+    eps = G.load([run])["test_episodes"]
+    assert eps.nominal.sum() == 2 * 3
+    assert (eps.nominal == ((eps.jammer_x == jam[0]) & (eps.jammer_y == jam[1]))).all()
 
 
 def test_a_nominal_column_that_is_not_boolean_is_a_user_error(tmp_path):
@@ -242,7 +257,7 @@ def test_reproduce_all_no_beyond_skips_the_extension_experiments(tmp_path):
     result = invoke("reproduce-all", "--profile", "smoke", "--systems", "straight-cophase-N20", "--no-beyond",
                     "--workers", "1", "--out", str(out))
     assert result.exit_code == 0, result.output
-    assert (out / "test_episodes.csv").is_file() and (out / "claims.md").is_file()
+    assert G.gathered_table(out, "test_episodes") is not None and (out / "claims.md").is_file()
     assert not list(out.glob("beyond_*"))
 
 
@@ -291,7 +306,7 @@ def test_reproduce_all_never_replaces_an_existing_test(tmp_path):
     assert {p.name: p.read_bytes() for p in (run / "test").iterdir()} == mine
     (named,) = [p for p in run.iterdir() if p.name.startswith("test-")]
     assert (named / "DONE").is_file()
-    eps = read_table(out / "test_episodes.csv", TEST_EPISODES)
+    eps = G.gathered_table(out, "test_episodes")  # gathered from the runs listed in gathered.json
     assert sorted(eps.duration_s.unique()) == list(profile.durations_s)
     assert (eps.groupby("duration_s").size() == profile.test_episodes).all()
     lines.clear()

@@ -34,23 +34,74 @@ def _python_snippets() -> list[str]:
     return re.findall(r"^```python\n(.*?)^```", (ROOT / "README.md").read_text(), flags=re.M | re.S)
 
 
-def _run(snippet: str):
-    """Execute a snippet as a script; return the value of its last line when that is an expression."""
-    import ast
-
-    tree = ast.parse(snippet)
-    last = tree.body.pop() if tree.body and isinstance(tree.body[-1], ast.Expr) else None
+def _run(snippet: str) -> dict:
+    """Execute a snippet as a script (as a reader pasting it into a file would); return its namespace."""
     env: dict = {"__name__": "__readme__"}
-    exec(compile(tree, "README.md", "exec"), env)
-    return eval(compile(ast.Expression(last.value), "README.md", "eval"), env) if last is not None else None
+    exec(compile(snippet, "README.md", "exec"), env)
+    return env
+
+
+#: snippets that train an agent with Stable-Baselines3 (minutes, an optional extra): tests/test_byo.py flies the same
+#: path (risjam.evaluate -> run directory -> plot --run -> compare) with a scripted policy instead
+def _trains_sb3(snippet: str) -> bool:
+    return "stable_baselines3" in snippet
 
 
 def test_every_python_snippet_of_the_readme_runs(monkeypatch):
-    snippets = _python_snippets()
+    snippets = [s for s in _python_snippets() if not _trains_sb3(s)]
     assert len(snippets) >= 2
     monkeypatch.chdir(ROOT)  # the snippets read the committed results/
     for snippet in snippets:
         _run(snippet)
+
+
+def test_the_pandas_snippet_prints_its_result(monkeypatch, capsys):
+    """Run as a script it prints the table (a bare expression on the last line would print nothing)."""
+    (snippet,) = [s for s in _python_snippets() if "gathered_table(" in s]
+    monkeypatch.chdir(ROOT)
+    _run(snippet)
+    out = capsys.readouterr().out
+    assert "td3" in out and "mean_rate" in out
+
+
+def test_readme_opens_with_the_two_fresh_machine_commands():
+    """The first two code blocks: set up + the main job on the smoke profile; set up + the tests."""
+    blocks = re.findall(r"^```bash\n(.*?)^```", (ROOT / "README.md").read_text(), flags=re.M | re.S)
+    main, tests = blocks[0].strip(), blocks[1].strip()
+    assert main.startswith("python3 -m venv .venv && . .venv/bin/activate && pip install -e .")
+    assert "risjam reproduce-all --profile smoke" in main
+    assert tests.startswith("python3 -m venv .venv && . .venv/bin/activate && pip install -e \".[test]\"")
+    assert tests.endswith("python -m pytest -q")
+
+
+def test_command_table_has_one_line_and_one_section_per_command():
+    """Every CLI command: one row of the short table and a ### section with an example."""
+    import typer.main
+
+    from risjam.cli import app
+
+    names = sorted(typer.main.get_command(app).commands)
+    readme = (ROOT / "README.md").read_text()
+    table = readme[readme.index("## Commands"):readme.index("### ")]
+    for name in names:
+        assert re.search(rf"^\| `risjam {name}[` ]", table, flags=re.M), name
+        section = re.search(rf"^### `risjam {name}[` ].*?\n```bash\nrisjam {name}", readme, flags=re.M | re.S)
+        assert section, f"no section with an example for risjam {name}"
+
+
+def test_readme_states_the_accepted_n():
+    """--N: a positive multiple of 5, a 5 x N/5 array (scenario.py's alias); --N 25 is 5 x 5."""
+    from risjam.errors import RisjamError
+    from risjam.scenario import load_scenario
+
+    readme = (ROOT / "README.md").read_text()
+    assert "positive multiple of 5" in readme and "`--N 25` is 5 × 5" in readme
+    sc = load_scenario(N=25)
+    assert (sc.n_x, sc.n_y) == (5, 5)
+    import pytest
+
+    with pytest.raises(RisjamError):
+        load_scenario(N=22)
 
 
 def test_readme_pandas_snippet_gives_the_report_numbers(monkeypatch):
@@ -60,15 +111,18 @@ def test_readme_pandas_snippet_gives_the_report_numbers(monkeypatch):
 
     from risjam.experiments.claims import measure
 
-    (snippet,) = [s for s in _python_snippets() if "test_episodes.csv" in s]
+    (snippet,) = [s for s in _python_snippets() if "gathered_table(" in s]
     monkeypatch.chdir(ROOT)
-    got = _run(snippet)
+    got = _run(snippet)["rate_30"]
     per_t = measure(ROOT / "results")["per_duration"]
     want = per_t[per_t.duration_s == 30].set_index(["algo", "n_elements"]).mean_rate
     assert got.sort_index().index.equals(want.sort_index().index)
     assert np.allclose(got.sort_index().to_numpy(), want.sort_index().to_numpy(), rtol=0, atol=1e-12)
     # independently of risjam: the rows at the landmarks' jammer, with plain pandas
-    raw = pd.read_csv(ROOT / "results" / "test_episodes.csv")
+    import json
+
+    index = json.loads((ROOT / "results" / "gathered.json").read_text())["runs"]
+    raw = pd.concat([pd.read_csv(next((ROOT / "results" / r["run"] / r["test"]).glob("episodes.csv*"))) for r in index])
     jam = pd.read_csv(ROOT / "results" / "landmarks.csv").set_index("name").loc["jammer"]
     at = raw[(raw.jammer_x == jam.x) & (raw.jammer_y == jam.y) & (raw.duration_s == 30)]
     plain = at.groupby(["algo", "n_elements"]).mean_rate.mean()

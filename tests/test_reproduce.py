@@ -10,6 +10,7 @@ import pytest
 from matplotlib.image import imread
 
 from risjam.experiments.evaluate import evaluate
+from risjam.experiments.gather import gathered_table, gathered_tables
 from risjam.experiments.profiles import get_profile
 from risjam.experiments.reproduce import (
     BEYOND,
@@ -48,9 +49,8 @@ def smoke(tmp_path_factory) -> tuple[Path, list[str]]:
 def test_every_table_valid_and_every_system_present(smoke):
     out, _ = smoke
     profile = get_profile("smoke")
-    train = read_table(out / "train.csv", TRAIN)
-    eps = read_table(out / "test_episodes.csv", TEST_EPISODES)
-    steps = read_table(out / "test_steps.csv", TEST_STEPS)
+    tabs = gathered_tables(out)  # each table is stored once, in its run: gathered from gathered.json's list
+    train, eps, steps = tabs["train"], tabs["test_episodes"], tabs["test_steps"]
     read_table(out / "landmarks.csv", LANDMARKS)
     assert len(SYSTEMS) == len(ALL) == 11
     assert set(map(tuple, train[["algo", "n_elements"]].drop_duplicates().to_numpy())) == TRAINED
@@ -72,8 +72,7 @@ def test_references_fly_the_same_protocol(smoke):
     """The three references: no training, the same test episodes and T as the trained systems, one flight."""
     out, _ = smoke
     profile = get_profile("smoke")
-    eps = read_table(out / "test_episodes.csv", TEST_EPISODES)
-    steps = read_table(out / "test_steps.csv", TEST_STEPS)
+    eps, steps = gathered_table(out, "test_episodes"), gathered_table(out, "test_steps")
     refs = eps[eps.algo.isin([a for a, _ in REFERENCE_SYSTEMS])]
     td3 = eps[(eps.algo == "td3") & (eps.n_elements == 20) & (eps.jammer_x == -25)]
     key = ["duration_s", "episode"]

@@ -55,15 +55,26 @@ def test_determinism_byte_identical(tmp_path):
     assert (a / "train.csv").read_bytes() == (b / "train.csv").read_bytes()
 
 
+#: The golden was recorded on another CPU; float32 torch kernels and float64 numpy loops round differently per
+#: instruction set and the drift grows through training. Measured on an AVX2 machine: 9.5e-9 relative (native
+#: kernels), 1.7e-8 (ATEN_CPU_CAPABILITY=default, NUMBA_CPU_NAME=generic). Planted bugs move it by more: TD3's
+#: target-noise clamp removed 2.7e-6, two links' random streams swapped 1e-1. (The clamp has its own direct test.)
+GOLDEN_RTOL = 3e-7
+
+
+@pytest.mark.numeric
 def test_golden_smoke_csv(tmp_path):
-    """Fresh golden run == tests/golden/train_smoke.csv.
+    """Fresh golden run == tests/golden/train_smoke.csv to cross-platform rounding (GOLDEN_RTOL); integer columns
+    exactly.
 
     Regenerate (only on purpose, after an intended change of the numbers):
         python -m risjam.experiments.train --regenerate-golden
     """
     golden = pd.read_csv(tr.GOLDEN)
-    fresh = pd.read_csv(tr.golden_run(tmp_path) / "train.csv")
-    pd.testing.assert_frame_equal(fresh, golden, check_exact=False, rtol=1e-9, atol=0)
+    fresh = pd.read_csv(tr.golden_run(tmp_path) / "train.csv")[list(golden.columns)]  # the golden file's columns
+    pd.testing.assert_frame_equal(fresh, golden, check_exact=False, rtol=GOLDEN_RTOL, atol=0)
+    ints = [c for c in golden.columns if pd.api.types.is_integer_dtype(golden[c])]
+    pd.testing.assert_frame_equal(fresh[ints], golden[ints])  # seed, episode, steps, N: exact
 
 
 def test_existing_run_dir_rules(tmp_path):
@@ -240,7 +251,7 @@ def test_baseline1_has_no_ris(tmp_path):
 def test_baseline2_uses_the_phase_solver(tmp_path, monkeypatch):
     calls = []
 
-    def optimal_phases(channels, p_bs_w, p_jam_w, noise_w, solver="batched", theta0=None):
+    def optimal_phases(channels, p_bs_w, p_jam_w, noise_w, solver="batched", theta0=None, evm=0.0):
         calls.append((solver, theta0.shape))
         return np.angle(channels["h_ru"])  # any deterministic phase rule will do for the stub
 

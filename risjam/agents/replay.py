@@ -1,7 +1,9 @@
 """Preallocated experience replay memory R (Sec. IV-B), one buffer per ensemble member, stored as one tensor.
 
 Row layout ``[s_t | a_t | r_t | s_{t+1}]`` (float32) in storage (S, capacity, 2*obs_dim + act_dim + 1): adding one
-transition per member is one copy, and sampling a mini-batch for every member is one ``index_select``.  Sampling is
+transition per member is one copy, and sampling a mini-batch for every member is one ``index_select``.  With
+``with_done`` (the learner's ``terminal`` option) a last column ``d_{t+1}`` (1.0 iff s_{t+1} is terminal) follows; the
+paper's learner has no terminal states and keeps the narrower rows (so its checkpoints are unchanged).  Sampling is
 uniform with replacement over the filled part, as in Stable-Baselines3; the indices come from per-member uniforms
 (drawn from each member's own generator), so member s's samples do not depend on the other members.
 """
@@ -14,23 +16,28 @@ import torch
 
 
 class StackedReplay:
-    def __init__(self, n_members: int, capacity: int, obs_dim: int, act_dim: int) -> None:
+    def __init__(self, n_members: int, capacity: int, obs_dim: int, act_dim: int, with_done: bool = False) -> None:
         self.S, self.capacity, self.obs_dim, self.act_dim = n_members, capacity, obs_dim, act_dim
-        self.width = 2 * obs_dim + act_dim + 1
+        self.with_done = with_done
+        self.width = 2 * obs_dim + act_dim + 1 + int(with_done)
         self.storage = torch.zeros(n_members, capacity, self.width)
         self._flat = self.storage.view(n_members * capacity, self.width)
         self._offsets = (torch.arange(n_members) * capacity).unsqueeze(1)
         self.pos = 0  # next row to write (ring buffer)
         self.size = 0
 
-    def add(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor, next_obs: torch.Tensor) -> None:
-        """One transition per member: obs, next_obs (S, obs_dim), action (S, act_dim), reward (S,)."""
+    def add(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor, next_obs: torch.Tensor,
+            done: bool = False) -> None:
+        """One transition per member: obs, next_obs (S, obs_dim), action (S, act_dim), reward (S,); ``done``: next_obs
+        is terminal (stored only ``with_done``)."""
         row = self.storage[:, self.pos]
         od, ad = self.obs_dim, self.act_dim
         row[:, :od] = obs
         row[:, od : od + ad] = action
         row[:, od + ad] = reward
-        row[:, od + ad + 1 :] = next_obs
+        row[:, od + ad + 1 : 2 * od + ad + 1] = next_obs
+        if self.with_done:
+            row[:, -1] = float(done)
         self.pos = (self.pos + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 

@@ -40,6 +40,23 @@ class TD3Config:
       ``target_noise_clip`` = sigma_m^2 = 0.5 (Sec. IV-C).  Actions live in [-1, 1]^act_dim (the tanh output); the
       simulator maps them to phases pi*a and accelerations A_max*a.
     * ``policy_delay``: the actor and all target networks are updated on every ``policy_delay``-th critic update.
+
+    Learner options beyond the paper (:data:`LEARNER_OPTIONS`; each off by default, so the paper's learner, its
+    numbers and its ``config.json`` are unchanged; :meth:`to_dict` omits an option left at its default):
+
+    * ``clock``: append the remaining mission time (T - t)/T to the state (obs_dim 7 -> 8; 1 at reset, 0 after the
+      last slot; ``BatchSim(clock=True)`` computes it).  The paper's state has no time in it, so "arrive by T"
+      (constraint (1b)) cannot be represented; Pardo et al., "Time Limits in Reinforcement Learning" (ICML 2018): when
+      the limit is part of the task, the remaining time belongs in the state.
+    * ``terminal`` (needs ``clock``): the end of the mission is a true terminal state: the critic target of the last
+      slot is y = c r (no bootstrap), y = c r + gamma min_k Q'_k(s', a') before (Pardo et al.).  Without the clock the
+      last slot would be indistinguishable from the others, so ``terminal`` alone is refused.
+    * ``reward_scale`` c: the critic learns from c r_t (eq-reward) instead of r_t (rlkit's ``reward_scale``); per-slot
+      rewards are ~1 and returns ~300, so Q ~ 1/(1 - gamma) ~ 100 with c = 1.
+    * ``pre_activation_weight`` lambda: a penalty lambda (1/B) sum_i ||x_i||^2 on the actor's pre-tanh outputs x_i
+      added to the actor loss, against tanh saturation (a saturated actor has zero gradient and stays saturated).
+      The form is rlkit's DDPG/TD3 ``policy_pre_activation_weight`` (``(pre_tanh_value**2).sum(dim=1).mean()``);
+      its gradient 2 lambda x_i / B joins dL/dx of the hand-written actor backward.
     """
 
     gamma: float = 0.99
@@ -59,8 +76,19 @@ class TD3Config:
     adam_beta1: float = 0.9
     adam_beta2: float = 0.999
     adam_eps: float = 1e-8
+    clock: bool = False
+    terminal: bool = False
+    reward_scale: float = 1.0
+    pre_activation_weight: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.terminal and not self.clock:
+            raise RisjamError("hyperparameter terminal=true needs clock=true: without the remaining time in the state "
+                              "the last slot looks like any other")
+        if not math.isfinite(self.reward_scale) or self.reward_scale <= 0:
+            raise RisjamError(f"hyperparameter reward_scale must be a positive number, got {self.reward_scale}")
+        if not math.isfinite(self.pre_activation_weight) or self.pre_activation_weight < 0:
+            raise RisjamError(f"hyperparameter pre_activation_weight must be >= 0, got {self.pre_activation_weight}")
         if self.noise_model not in ("real", "complex"):
             raise RisjamError(f"hyperparameter noise_model must be 'real' or 'complex', got {self.noise_model!r}")
         if self.n_critics < 1 or self.policy_delay < 1 or self.batch_size < 1 or self.buffer_size < 1:
@@ -80,8 +108,10 @@ class TD3Config:
         return dataclasses.replace(self, **kw)
 
     def to_dict(self) -> dict[str, Any]:
+        """All hyperparameters, except the learner options left at their defaults (config.json as before them)."""
         d = dataclasses.asdict(self)
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()
+                if not (k in LEARNER_OPTIONS and v == LEARNER_OPTIONS[k])}
 
     @classmethod
     def from_overrides(cls, overrides: Mapping[str, Any] | None = None) -> "TD3Config":
@@ -100,6 +130,10 @@ class TD3Config:
                                   f"known: {', '.join(sorted(known))}")
             kw[key] = _parse(key, raw, getattr(base, key))
         return base.replace(**kw)
+
+
+#: the learner options beyond the paper and their (paper) defaults; see :class:`TD3Config`
+LEARNER_OPTIONS: dict[str, Any] = {"clock": False, "terminal": False, "reward_scale": 1.0, "pre_activation_weight": 0.0}
 
 
 @dataclass(frozen=True)
@@ -277,7 +311,7 @@ class TD3Ensemble:
         betas = (cfg.adam_beta1, cfg.adam_beta2)
         self.actor_opt = FlatAdam(self.actor.flat, self.actor.grad, cfg.actor_lr, betas, cfg.adam_eps)
         self.critic_opt = FlatAdam(self.critic.flat, self.critic.grad, cfg.critic_lr, betas, cfg.adam_eps)
-        self.replay = StackedReplay(S, cfg.buffer_size, obs_dim, act_dim)
+        self.replay = StackedReplay(S, cfg.buffer_size, obs_dim, act_dim, with_done=cfg.terminal)
         self.n_updates = 0
         self.critic_loss_sum = torch.zeros(S, dtype=torch.float64)  # running sum; NaN/inf guard read once per episode
         # critic 1 of every seed: member s*nc (strided views, used by the actor loss, eq. (eq-gradient))
@@ -317,10 +351,13 @@ class TD3Ensemble:
         clipped to [-c, c] (None for DDPG).
         """
         cfg, S, nc, B, od = self.cfg, self.S, self.cfg.n_critics, self.cfg.batch_size, self.obs_dim
-        batch = self.replay.sample(sample_u)  # (S, B, D): [obs | act | reward | next_obs]
-        obs_act, reward, next_obs = batch[:, :, : od + self.act_dim], batch[:, :, od + self.act_dim], batch[:, :, -od:]
+        batch = self.replay.sample(sample_u)  # (S, B, D): [obs | act | reward | next_obs (| done)]
+        ad = self.act_dim
+        obs_act, reward = batch[:, :, : od + ad], batch[:, :, od + ad]
+        next_obs = batch[:, :, od + ad + 1 : 2 * od + ad + 1]
+        done = batch[:, :, -1] if cfg.terminal else None
 
-        y = self.target_q(reward, next_obs, target_noise)
+        y = self.target_q(reward, next_obs, target_noise, done)
 
         # critic loss L(theta_c) = sum_k mean_i (Q_k(s_i, a_i) - y_i)^2, eq. (eq-loss 2); summed over members
         acts = self._critic_all(self.critic, obs_act)
@@ -333,28 +370,45 @@ class TD3Ensemble:
         if self.n_updates % cfg.policy_delay == 0:
             # actor: ascend Q_1(s, mu(s)), eq. (eq-gradient-approx); dL/da = -(1/B) dQ_1/da, back through tanh
             obs = obs_act[:, :, :od]
-            a_acts = mlp_forward(self.actor.W, self.actor.b, obs, True)
-            a = a_acts[-1]
+            lam = cfg.pre_activation_weight
+            a_acts = mlp_forward(self.actor.W, self.actor.b, obs, lam == 0.0)
+            if lam == 0.0:
+                a = a_acts[-1]
+            else:  # keep the pre-tanh x for the penalty lambda (1/B) sum_i ||x_i||^2 (rlkit)
+                x = a_acts[-1]
+                a = torch.tanh(x)
             q_acts = mlp_forward(self._q1_W, self._q1_b, torch.cat([obs, a], dim=2), False)
             d_a = mlp_backward(self._q1_W, q_acts, self._d_q, input_rows=slice(od, None))
-            mlp_backward(self.actor.W, a_acts, d_a * (1.0 - a * a), self.actor.gW, self.actor.gb)
+            d_x = d_a * (1.0 - a * a)
+            if lam != 0.0:
+                d_x.add_(x, alpha=2.0 * lam / B)  # d/dx of lambda (1/B) sum_i ||x_i||^2
+            mlp_backward(self.actor.W, a_acts, d_x, self.actor.gW, self.actor.gb)
             self.actor_opt.step()
             # Polyak: theta' <- tau theta + (1 - tau) theta'
             self.critic_target.flat.lerp_(self.critic.flat, cfg.tau)
             self.actor_target.flat.lerp_(self.actor.flat, cfg.tau)
 
-    def target_q(self, reward: torch.Tensor, next_obs: torch.Tensor, target_noise: torch.Tensor | None) -> torch.Tensor:
+    def target_q(self, reward: torch.Tensor, next_obs: torch.Tensor, target_noise: torch.Tensor | None,
+                 done: torch.Tensor | None = None) -> torch.Tensor:
         """y = r + gamma * min_k Q'_k(s', a'), a' = clip(mu'(s') + clip(eps, -c, c), -1, 1) (Sec. IV-C); (S, B).
 
-        DDPG: one critic, no noise, y = r + gamma Q'(s', mu'(s')) (below eq. (eq-loss 1)).  Time-limit truncation is
-        not a terminal state, so every transition bootstraps.
+        DDPG: one critic, no noise, y = r + gamma Q'(s', mu'(s')) (below eq. (eq-loss 1)).  In the paper's learner
+        time-limit truncation is not a terminal state, so every transition bootstraps.  Learner options:
+        ``reward_scale`` c gives y = c r + ...; ``done`` (S, B) in {0, 1} (the ``terminal`` option) gives
+        y = c r + gamma (1 - d) min_k Q'_k: no bootstrap from the end of the mission.
         """
-        S, nc, B = self.S, self.cfg.n_critics, reward.shape[1]
+        cfg = self.cfg
+        S, nc, B = self.S, cfg.n_critics, reward.shape[1]
         next_a = self.act_target(next_obs)
         if target_noise is not None:
             next_a = (next_a + target_noise).clamp_(-1.0, 1.0)
         q_next = self._critic_all(self.critic_target, torch.cat([next_obs, next_a], dim=2))[-1].view(S, nc, B)
-        return torch.add(reward, q_next.amin(dim=1) if nc > 1 else q_next[:, 0], alpha=self.cfg.gamma)
+        q_min = q_next.amin(dim=1) if nc > 1 else q_next[:, 0]
+        if done is not None:
+            q_min = q_min * (1.0 - done)
+        if cfg.reward_scale != 1.0:
+            reward = reward * cfg.reward_scale
+        return torch.add(reward, q_min, alpha=cfg.gamma)
 
     def act_target(self, obs: torch.Tensor) -> torch.Tensor:
         return mlp_forward(self.actor_target.W, self.actor_target.b, obs, True)[-1]

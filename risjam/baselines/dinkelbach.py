@@ -28,6 +28,13 @@ v = e^{j phi} exp(j angle(conj(a) - w conj(b)))
 with w = lambda beta/alpha and phi = arg alpha: three real parameters. For given w the best phi is closed-form
 (``dinkelbach_kernel.best_phase``); a fixed grid over w gives cheap global starting points (``family_point``).
 
+Hardware impairments (scenario key ``evm`` = κ > 0, ``channels.sinr_from_powers``): the SINR the simulator computes
+is S / (J + sigma^2 + e (S + J)) with S = f, J = P_J |beta|^2 and e = 2 kappa^2, still a ratio of quadratic forms in
+v: the numerator is f and the denominator (1 + e) P_J |h_JU + b^T v|^2 + e f + sigma^2.  Solved exactly through
+1/gamma = 1/gamma' + e with gamma' = f / ((1 + e) P_J |h_JU + b^T v|^2 + sigma^2): gamma = gamma' / (1 + e gamma')
+is increasing in gamma', so both have the same maximiser, and gamma' is the problem above with the jammer power
+P_J (1 + e) (``_jammer_power``).  Both solvers run on gamma'; the reported SINR and lambda sequence are gamma.
+
 Every slot's problem is rescaled to O(1) magnitudes first (f and g are divided by their largest attainable values,
 which leaves the argmax unchanged); the raw amplitudes are 1e-5..1e-8 and sigma^2 ~ 1e-20 W.
 """
@@ -40,6 +47,7 @@ from typing import Mapping
 import numpy as np
 
 from risjam.errors import RisjamError
+from risjam.sim.channels import EVM_ENDS, sinr_from_powers
 
 SOLVERS = ("batched", "pymanopt")
 _CHANNEL_KEYS = ("h_bu", "h_ju", "h_br", "h_jr", "h_ru")
@@ -104,15 +112,29 @@ def _check_powers(p_bs_w: float, p_jam_w: float, noise_w: float) -> None:
         raise RisjamError(f"noise_w: must be a positive finite power in W, got {noise_w!r}")
 
 
+def _jammer_power(p_jam_w: float, evm: float) -> float:
+    """P_J (1 + 2 kappa^2): the jammer power of the equivalent distortion-free ratio gamma' (module docstring)."""
+    if not (np.isfinite(evm) and 0 <= evm < 1):
+        raise RisjamError(f"evm: must be in [0, 1), got {evm!r}")
+    return float(p_jam_w) * (1.0 + EVM_ENDS * evm**2) if evm > 0 else float(p_jam_w)
+
+
+def _from_equivalent(gamma_eq: np.ndarray, evm: float) -> np.ndarray:
+    """gamma = gamma' / (1 + 2 kappa^2 gamma'): the SINR with distortion noise from the equivalent ratio."""
+    return gamma_eq / (1.0 + EVM_ENDS * evm**2 * gamma_eq) if evm > 0 else gamma_eq
+
+
 def sinr(
-    channels: Mapping[str, np.ndarray], theta: np.ndarray, p_bs_w: float, p_jam_w: float, noise_w: float
+    channels: Mapping[str, np.ndarray], theta: np.ndarray, p_bs_w: float, p_jam_w: float, noise_w: float,
+    evm: float = 0.0,
 ) -> np.ndarray:
-    """Linear SINR of eq. (snrsnr) for phases theta (batch..., N); returns shape (batch...)."""
+    """Linear SINR of eq. (snrsnr) for phases theta (batch..., N), with the distortion noise of EVM ``evm``
+    (``channels.sinr_from_powers``); returns shape (batch...)."""
     h_bu, h_ju, h_br, h_jr, h_ru = _channels(channels)
     v = np.exp(1j * np.asarray(theta, dtype=np.float64))
     sig = h_bu + np.sum(np.conj(h_ru) * v * h_br, axis=-1)
     jam = h_ju + np.sum(np.conj(h_ru) * v * h_jr, axis=-1)
-    return p_bs_w * np.abs(sig) ** 2 / (p_jam_w * np.abs(jam) ** 2 + noise_w)
+    return sinr_from_powers(p_bs_w * np.abs(sig) ** 2, p_jam_w * np.abs(jam) ** 2, noise_w, evm)
 
 
 def _normalise(channels: Mapping[str, np.ndarray], p_bs_w: float, p_jam_w: float, noise_w: float) -> _Problem:
@@ -243,11 +265,12 @@ def _solve_pymanopt_one(
 
 
 def _solve(channels: Mapping[str, np.ndarray], p_bs_w: float, p_jam_w: float, noise_w: float, solver: str,
-           theta0: np.ndarray | None, tol: float | None, max_iter: int | None):
-    """Shared core of :func:`dinkelbach` and :func:`optimal_phases`: (problem, theta, lambda sequence, iterations)."""
+           theta0: np.ndarray | None, tol: float | None, max_iter: int | None, evm: float = 0.0):
+    """Shared core of :func:`dinkelbach` and :func:`optimal_phases`: (problem, theta, lambda sequence, iterations),
+    solved on the equivalent ratio gamma' (jammer power :func:`_jammer_power`; lambdas in its units)."""
     if solver not in SOLVERS:
         raise RisjamError(f"solver: unknown Dinkelbach solver {solver!r} (choose one of {', '.join(SOLVERS)})")
-    pr = _normalise(channels, p_bs_w, p_jam_w, noise_w)
+    pr = _normalise(channels, p_bs_w, _jammer_power(p_jam_w, evm), noise_w)
     if solver == "batched":
         v, lam, iters = _solve_fast(pr, theta0, FAST_TOL if tol is None else tol,
                                     FAST_MAX_ITER if max_iter is None else max_iter)
@@ -276,19 +299,21 @@ def dinkelbach(
     *,
     tol: float | None = None,
     max_iter: int | None = None,
+    evm: float = 0.0,
 ) -> DinkelbachResult:
     """Maximise the SINR of eq. (snrsnr) over the RIS phases by Dinkelbach's method (Baseline 2), with diagnostics.
 
     channels: h_bu, h_ju (batch...) and h_br, h_jr, h_ru (batch..., N), complex; theta0: optional warm start
     (batch..., N). tol/max_iter: batched -> Newton step max|d theta| (default 1e-6) and steps
     (default 200); pymanopt -> relative lambda change (default 1e-12) and Dinkelbach iterations (default 50).
+    evm: the scenario's EVM kappa (distortion noise, module docstring); 0 = ideal hardware (the paper).
     """
-    pr, theta, lam, iters = _solve(channels, p_bs_w, p_jam_w, noise_w, solver, theta0, tol, max_iter)
+    pr, theta, lam, iters = _solve(channels, p_bs_w, p_jam_w, noise_w, solver, theta0, tol, max_iter, evm)
     shape = pr.batch_shape
-    lambdas = (lam * pr.ratio_scale[None, :]).reshape((lam.shape[0],) + shape)
+    lambdas = _from_equivalent(lam * pr.ratio_scale[None, :], evm).reshape((lam.shape[0],) + shape)
     return DinkelbachResult(
         theta=theta,
-        sinr=sinr(channels, theta, p_bs_w, p_jam_w, noise_w),
+        sinr=sinr(channels, theta, p_bs_w, p_jam_w, noise_w, evm),
         lambdas=lambdas,
         iterations=iters.reshape(shape),
     )
@@ -301,13 +326,16 @@ def optimal_phases(
     noise_w: float,
     solver: str = "batched",
     theta0: np.ndarray | None = None,
+    evm: float = 0.0,
 ) -> np.ndarray:
     """SINR-maximising RIS phases theta (batch..., N) in [-pi, pi) under perfect CSI (Baseline 2, eq. snrsnr).
 
     solver: "batched" (compiled Dinkelbach-Newton, default) or "pymanopt" (reference, trust regions on
     ComplexCircle(N+1)); theta0: previous slot's phases as a warm start. Unknown solver -> RisjamError.
     The batched path is one compiled call from the raw channels to the phases (it runs at every training slot).
+    evm: the scenario's EVM kappa; the maximiser is the distortion-free one at jammer power P_J (1 + 2 kappa^2).
     """
+    p_jam_w = _jammer_power(p_jam_w, evm)
     if solver != "batched":
         return _solve(channels, p_bs_w, p_jam_w, noise_w, solver, theta0, None, None)[1]
     from risjam.baselines.dinkelbach_kernel import optimal_theta

@@ -49,7 +49,18 @@ guidance is a saturated velocity-tracking law flown through ``mobility.step``, s
 Stand-off.  The model's path loss grows without bound as the UAV approaches a node (|h_RU| = sqrt(ρ)/d_RU), and an
 unconstrained optimiser parks a slot on the RIS point (d_RU -> 1e-11 m, a rate of ~100 bit/s/Hz for that slot).  The
 planner keeps d >= ``standoff_m`` = 1 m, the reference distance of ρ (the far-field model is not meant for less); the
-paper's problem has no such constraint and the learners are not held to it (0 turns it off).
+paper's problem has no such constraint and the learners are not held to it (0 turns it off).  ``ris_standoff_m``
+raises the RIS's alone (d_RU >= max(standoff_m, ris_standoff_m) at every slot, a constraint of the augmented
+Lagrangian like the others; 0, the default, keeps the 1 m every committed plan was made with).
+:data:`FAR_FIELD_STANDOFF_M` = 10 m (``--hp ris_standoff_m=10``) covers the deep-null zone next to the RIS, where
+Dinkelbach cancels the jammer by 85-110 dB (about 3 m for N = 20, 5-6 m for N = 40), and N = 20's far-field distance
+2D²/λ = 20.5 λ = 8.2 m at ≈ 755 MHz (the carrier at which ρ = -30 dB at 1 m is the free-space loss): at T = 30 s the
+unbounded plan passes 1.4 m from q_R and earns 80-83 % of its rate within 10 m of it.
+
+Physical-model bounds.  The surrogate uses the scenario's R-U distance bound (``channels.ris_uav_distance``:
+d_RU -> max(d_RU, ``ris_min_distance_m``)) and its SINR formula with the EVM distortion noise
+(``channels.sinr_from_powers``: γ̄ = S̄ / (J̄ + σ² + 2κ²(S̄ + J̄)), still an upper bound, being increasing in S̄ and
+decreasing in J̄), so it plans on the model the simulator evaluates.
 
 Surrogate smoothing.  The bound jumps from jammer-limited to noise-limited where the reflected jammer amplitude
 reaches |h_JU| (a relative width ~1e-5: a cliff for any local optimiser).  The loop therefore uses
@@ -92,6 +103,11 @@ from risjam.sim import mobility
 
 ALGO = "baseline3"
 STARTS = ("straight", "via-bs", "via-ris")
+#: a RIS stand-off (``ris_standoff_m``) that keeps the plan out of the deep-null and near-field zone (module docstring)
+FAR_FIELD_STANDOFF_M = 10.0
+#: settings added after plans were first recorded, with the value those plans were made with: recorded (to_dict)
+#: only when set otherwise, so every earlier plan cache and config.json still matches its settings
+_LATER_SETTINGS = {"ris_standoff_m": 0.0}
 
 
 @dataclass(frozen=True)
@@ -116,12 +132,21 @@ class PlannerConfig:
     null_smoothing: float = 0.02  # softplus width of the surrogate's jammer-null threshold, relative to |h_JU|
     objective_scale: float = 1.0  # merit = -scale * mean rate + penalties
     standoff_m: float = 1.0  # keep ||q_t - q_X|| >= this for X = BS, jammer, RIS (0: off; see the module docstring)
+    ris_standoff_m: float = 0.0  # keep ||q_t - q_R|| >= max(standoff_m, this) at every slot (FAR_FIELD_STANDOFF_M)
     evaluate_dinkelbach: bool = True  # score the chosen plan with Dinkelbach phases on the K planning draws
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["starts"] = list(self.starts)
+        for key, legacy in _LATER_SETTINGS.items():
+            if d[key] == legacy:
+                del d[key]
         return d
+
+    @property
+    def ris_distance_m(self) -> float:
+        """The stand-off from q_R the plan keeps: max(standoff_m, ris_standoff_m) (0: none)."""
+        return max(self.standoff_m, self.ris_standoff_m)
 
 
 def planner_config(overrides: Mapping[str, Any] | None = None, base: PlannerConfig | None = None) -> PlannerConfig:
@@ -165,7 +190,7 @@ def planner_config(overrides: Mapping[str, Any] | None = None, base: PlannerConf
         if not getattr(cfg, key) > 0:
             raise RisjamError(f"planner setting {key!r} must be > 0")
     for key in ("margin_speed", "margin_pitch", "margin_floor_m", "margin_goal_m", "goal_slack_m", "standoff_m",
-                "null_smoothing"):
+                "ris_standoff_m", "null_smoothing"):
         if not getattr(cfg, key) >= 0:
             raise RisjamError(f"planner setting {key!r} must be >= 0")
     return cfg
@@ -292,7 +317,8 @@ class Model:
         """Surrogate rate log2(1 + γ̄) (K, T_w) at positions q (module docstring)."""
         torch, sc = self.torch, self.sc
         g_bu, g_ju = self.direct_gains(q)
-        inv_d_ru = 1.0 / torch.linalg.norm(q - torch.tensor(sc.q_ris, dtype=torch.float64), dim=-1)
+        d_ru = ch.ris_uav_distance(torch.linalg.norm(q - torch.tensor(sc.q_ris, dtype=torch.float64), dim=-1), sc)
+        inv_d_ru = 1.0 / d_ru
         sig = torch.sqrt(g_bu) + self.sum_br * inv_d_ru
         amp_ju = torch.sqrt(g_ju)
         resid = amp_ju - self.sum_jr * inv_d_ru
@@ -301,7 +327,7 @@ class Model:
             jam = width * torch.nn.functional.softplus(resid / width)
         else:
             jam = torch.relu(resid)
-        gamma = self.snr_bs * sig**2 / (self.snr_jam * jam**2 + 1.0)
+        gamma = ch.sinr_from_powers(self.snr_bs * sig**2, self.snr_jam * jam**2, 1.0, sc.evm)
         return torch.log2(1.0 + gamma)
 
     # --- constraints ---
@@ -315,7 +341,8 @@ class Model:
         return turn + 0.5 * sc.a_max * sc.delta**2
 
     def constraints(self, q, v, goal_radius: float | None):
-        """g (M,) <= 0 for (1e), (1f), the floor and (1b), tightened by the margins; goal_radius None: no (1b)."""
+        """g (M,) <= 0 for (1e), (1f), the floor, the stand-offs and (1b), tightened by the margins; goal_radius
+        None: no (1b).  The RIS's stand-off is ``cfg.ris_distance_m`` (module docstring, "Stand-off")."""
         torch, sc, c = self.torch, self.sc, self.cfg
         speed = torch.linalg.norm(v, dim=-1)
         parts = [
@@ -324,9 +351,9 @@ class Model:
             torch.abs(v[:, 2]) - (math.sin(sc.pitch_max_rad) - c.margin_pitch) * speed,
             self.floor_need(v) + c.margin_floor_m - (q[:, 2] - sc.z_min_m),
         ]
-        if c.standoff_m > 0:
-            for node in (sc.q_bs, sc.q_jammer, sc.q_ris):
-                parts.append(c.standoff_m - torch.linalg.norm(q - torch.tensor(node, dtype=torch.float64), dim=-1))
+        for node, keep in ((sc.q_bs, c.standoff_m), (sc.q_jammer, c.standoff_m), (sc.q_ris, c.ris_distance_m)):
+            if keep > 0:
+                parts.append(keep - torch.linalg.norm(q - torch.tensor(node, dtype=torch.float64), dim=-1))
         if goal_radius is not None:
             goal = torch.tensor(sc.q_goal, dtype=torch.float64)
             parts.append((torch.linalg.norm(q[-1] - goal) - goal_radius).reshape(1))
@@ -667,10 +694,19 @@ class Plan:
         try:
             with np.load(io.BytesIO(data)) as z:
                 meta = json.loads(str(z["meta"]))
+                meta["scenario"] = _upgraded_record(meta["scenario"])
                 hist = {k[len("history_"):]: z[k] for k in z.files if k.startswith("history_")}
                 return cls(accelerations=z["accelerations"], positions=z["positions"], history=hist, **meta)
         except (OSError, KeyError, ValueError, TypeError, EOFError) as exc:
             raise RisjamError(f"corrupt plan file {what}: {exc}") from None
+
+
+def _upgraded_record(record: dict[str, Any]) -> dict[str, Any]:
+    """A plan's recorded scenario with the keys it predates at their ``scenario.LEGACY_VALUES`` (the model it was
+    made on), so that a plan made before a key existed still matches a scenario with that key at its legacy value."""
+    from risjam.scenario import LEGACY_VALUES
+
+    return {**{k: v for k, v in LEGACY_VALUES.items() if k not in record}, **record}
 
 
 def plan(sc: Scenario, cfg: PlannerConfig | None = None, log: Callable[[str], None] | None = None) -> Plan:

@@ -35,7 +35,7 @@ def dinkelbach_solver(scenario: Scenario) -> Callable:
 
     def solver(channels, theta_prev):
         return optimal_phases(channels, scenario.p_bs_w, scenario.p_jam_w, scenario.noise_w, solver="batched",
-                              theta0=theta_prev)
+                              theta0=theta_prev, evm=scenario.evm)
 
     return solver
 

@@ -404,3 +404,17 @@ def run_ris_size(source, out: str | Path, shapes: Sequence[tuple[int, int]] = RI
 
 EXPERIMENTS: dict[str, Callable[..., Path]] = {"csi": run_csi, "phase-bits": run_phase_bits,
                                                "jammer-motion": run_jammer_motion, "ris-size": run_ris_size}
+
+#: what marks a directory as a committed reproduction (``reproduce-all`` writes it): written only on request
+REPORT_FILE = "REPORT.md"
+
+
+def default_out(results: str | Path, out: str | Path | None) -> Path:
+    """Where ``risjam beyond ...`` writes: ``out``, else ``results`` -- unless ``results`` is a committed
+    reproduction (it holds ``REPORT.md``), whose tables change only with an explicit ``--out`` naming it."""
+    if out is not None:
+        return Path(out)
+    if (Path(results) / REPORT_FILE).is_file():
+        raise RisjamError(f"--results {results} is a committed reproduction ({REPORT_FILE}): name the output "
+                          f"directory with --out DIR (--out {results} to update it)")
+    return Path(results)

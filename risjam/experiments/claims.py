@@ -500,8 +500,15 @@ def optimality_gap(scores: dict[str, SystemScores], duration: float = T_NOMINAL,
 
 def _read(results: Path) -> tuple[pd.DataFrame | None, pd.DataFrame, pd.DataFrame]:
     """train (None if absent: a results directory of references only), test episodes at the nominal jammer, all."""
-    train = read_table(results / "train.csv", TRAIN) if (results / "train.csv").is_file() else None
-    test = read_table(results / "test_episodes.csv", TEST_EPISODES)  # nominal: derived from landmarks for old files
+    from risjam.experiments.gather import gathered_tables
+
+    tabs = gathered_tables(results, ("train", "test_episodes"))  # from the runs of gathered.json, or the old files
+    train = tabs.get("train")
+    test = tabs.get("test_episodes")  # nominal: derived from landmarks / run config for old files
+    if test is None:
+        from risjam.errors import RisjamError
+
+        raise RisjamError(f"missing test_episodes CSV: {results / 'test_episodes.csv'}")
     return train, test[test.nominal], test
 
 
@@ -594,6 +601,29 @@ def seed_spread(train: pd.DataFrame, nominal: pd.DataFrame, duration_s: float = 
     out = pd.DataFrame(rows, columns=["system", "seed", "last100_reward", "mean_rate", "final_distance"])
     out["duration_s"] = duration_s
     return out
+
+
+#: the collapse rule of :func:`collapsed_seeds`: mean ``saturation`` over a seed's last 100 training episodes >= 0.5
+COLLAPSE_WINDOW, COLLAPSE_SATURATION = 100, 0.5
+
+
+def collapsed_seeds(train: pd.DataFrame, window: int = COLLAPSE_WINDOW,
+                    threshold: float = COLLAPSE_SATURATION) -> pd.DataFrame:
+    """Name the training seeds whose actor collapsed onto a saturated (bang-bang) policy.
+
+    Rule: a seed is *collapsed* when the mean of train.csv's ``saturation`` (the fraction of (slot, action component)
+    with |mu(s)| >= 0.99) over its last ``window`` episodes is >= ``threshold``: then most of its actions sit at the
+    bounds, where tanh' <= 0.02 and the actor barely learns (the committed runs' creeping seeds fly one identical
+    flight at V_min).  One row per (system, seed): ``last_saturation`` (NaN when train.csv predates the column) and
+    ``collapsed`` (False when undetermined)."""
+    rows = []
+    for (algo, n, seed), g in train.groupby(["algo", "n_elements", "seed"], sort=True):
+        last = g[g.episode > g.episode.max() - window]
+        sat = last["saturation"] if "saturation" in last else pd.Series(dtype=float)
+        value = float(sat.mean()) if sat.notna().all() and len(sat) else float("nan")
+        rows.append({"algo": algo, "n_elements": int(n), "seed": int(seed), "episodes": len(last),
+                     "last_saturation": value, "collapsed": bool(value >= threshold)})
+    return pd.DataFrame(rows, columns=["algo", "n_elements", "seed", "episodes", "last_saturation", "collapsed"])
 
 
 # =====================================================================================================================

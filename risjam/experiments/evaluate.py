@@ -14,15 +14,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import pandas as pd
 
-from risjam.atomic import atomic_write_text
+from risjam.atomic import atomic_write_text, install_dir, staging_dir
 from risjam.errors import RisjamError
-from risjam.experiments.rundir import provenance, read_config, system_of
-from risjam.schema import TEST_EPISODES, TEST_STEPS, system_name, write_table
+from risjam.experiments.rundir import mark_complete, provenance, read_config, system_of
+from risjam.schema import TEST_EPISODES, TEST_STEPS, has_table, system_name, write_table
 from risjam.scenario import Scenario, scenario_for_test, scenario_from_record
 
 TEST_STREAM = 2**31 - 1  # first entry of every test episode key; training keys start with the seed
@@ -38,7 +38,7 @@ def rollout(policy, algo: str, scenario: Scenario, episodes: int, trajectory_epi
     n_seeds = len(policy.seeds)
     from risjam.experiments.train import make_sim, system_scenario
 
-    sim = make_sim(algo, system_scenario(algo, scenario))
+    sim = make_sim(algo, system_scenario(algo, scenario), clock=bool(getattr(policy, "clock", False)))  # clock option
     keys = [(TEST_STREAM, e) for _ in range(n_seeds) for e in range(episodes)]
     obs = sim.reset(keys)
     n_traj = min(trajectory_episodes, episodes)
@@ -65,10 +65,18 @@ def rollout(policy, algo: str, scenario: Scenario, episodes: int, trajectory_epi
 
 def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
              jammers: Sequence[tuple[float, float]] | None = None, trajectory_episodes: int = 3,
-             out_dir: str | Path | None = None) -> tuple[Path, Path]:
+             out_dir: str | Path | None = None, policy=None) -> tuple[Path, Path]:
     """Run the test protocol for a trained run; write ``episodes.csv`` and ``steps.csv``; return their paths.
 
-    ``jammers``: (x, y) jammer positions to test (z = 0); default: the trained position only.
+    ``jammers``: (x, y) jammer positions to test (z = 0); default: the trained position only.  ``policy``: fly this
+    (``seeds``, ``act``) instead of the run's own (a user's policy, :mod:`risjam.experiments.byo`).  The ``algo``
+    column is the run's ``label`` (config.json) when it has one, else :func:`system_name`.
+
+    The tables are ``.csv.gz`` when large (:func:`risjam.schema.write_table`); ``test_config.json`` and ``DONE``
+    go beside them.  The test is built in a hidden directory beside ``out_dir`` (default ``<run>/test``) and put in
+    place whole (:func:`risjam.atomic.install_dir`): a test already there stays intact until the new one is
+    complete, and none of its files (a stale DONE) survives.  This function replaces; :func:`run_test` never
+    replaces unasked.
     """
     from risjam.experiments.train import load_policy
 
@@ -85,8 +93,9 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
     from risjam.experiments.systems_run import flight_policy
 
     learned = algo not in NON_LEARNED
-    label = system_name(algo, base.phase_bits)
-    policy = load_policy(run_dir) if learned else None
+    label = config.get("label") or system_name(algo, base.phase_bits)
+    if policy is None:
+        policy = load_policy(run_dir) if learned else None
     jammers = list(jammers) if jammers else [tuple(base.q_jammer[:2])]
     ep_rows, step_rows = [], []
     for jx, jy in jammers:
@@ -116,12 +125,72 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
                     "rate": traj["rate"][i].reshape(-1), "distance_to_goal": traj["distance"][i].reshape(-1),
                 }))
     out = Path(out_dir) if out_dir is not None else run_dir / "test"
-    ep_path = write_table(pd.concat(ep_rows, ignore_index=True), out / "episodes.csv", TEST_EPISODES)
-    st_path = write_table(pd.concat(step_rows, ignore_index=True), out / "steps.csv", TEST_STEPS)
-    meta = {"durations_s": list(map(float, durations_s)), "episodes": episodes, "jammers": jammers,
-            "trajectory_episodes": trajectory_episodes, "run": str(run_dir), **provenance()}
-    atomic_write_text(out / "test_config.json", json.dumps(meta, indent=2))
-    return ep_path, st_path
+    staged = staging_dir(out)
+    try:
+        ep_path = write_table(pd.concat(ep_rows, ignore_index=True), staged / "episodes.csv", TEST_EPISODES)
+        st_path = write_table(pd.concat(step_rows, ignore_index=True), staged / "steps.csv", TEST_STEPS)
+        meta = {"durations_s": list(map(float, durations_s)), "episodes": episodes, "jammers": jammers,
+                "trajectory_episodes": trajectory_episodes, "run": str(run_dir), **provenance()}
+        atomic_write_text(staged / "test_config.json", json.dumps(meta, indent=2))
+        mark_complete(staged)
+        install_dir(staged, out)
+    except BaseException:
+        import shutil
+
+        shutil.rmtree(staged, ignore_errors=True)
+        raise
+    return out / ep_path.name, out / st_path.name
+
+
+def protocol_settings(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
+                  jammers: Sequence[tuple[float, float]] | None = None, trajectory_episodes: int = 3):
+    """The :class:`~risjam.experiments.gather.ProtocolSettings` :func:`evaluate` records for these arguments
+    (``jammers`` None: the run's trained jammer position)."""
+    from risjam.experiments.gather import ProtocolSettings
+
+    if not jammers:
+        try:
+            q = read_config(run_dir)["scenario"]["q_jammer"]
+            jammers = [(float(q[0]), float(q[1]))]
+        except (KeyError, TypeError, IndexError, ValueError) as exc:
+            raise RisjamError(f"{Path(run_dir) / 'config.json'}: no complete scenario ({exc})") from None
+    return ProtocolSettings.of(durations_s, episodes, jammers, trajectory_episodes)
+
+
+def run_test(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
+             jammers: Sequence[tuple[float, float]] | None = None, trajectory_episodes: int = 3,
+             out_dir: str | Path | None = None, replace: bool = False, **evaluate_kw: Any) -> tuple[Path, str]:
+    """Test a run without ever replacing a test unasked; return (test directory, what happened).
+
+    What happened: ``"kept"`` (a test with these settings is already there; nothing ran), ``"wrote"`` (into a new
+    directory) or ``"replaced"``.  Without ``out_dir`` the test goes to ``<run>/test`` if the run has none, else
+    beside it into ``<run>/test-<settings>/`` (:func:`risjam.experiments.gather.test_target`, as reproduce-all
+    does); with ``replace`` it replaces the run's test with these settings, or else ``<run>/test``.  An ``out_dir``
+    holding a test with other settings is a RisjamError unless ``replace``.  Replacing is atomic (:func:`evaluate`);
+    ``evaluate_kw`` goes to :func:`evaluate`.
+    """
+    from risjam.experiments.gather import ProtocolSettings, pick_test, test_target
+
+    run_dir = Path(run_dir)
+    settings = protocol_settings(run_dir, durations_s, episodes, jammers, trajectory_episodes)
+    if out_dir is not None:
+        target = Path(out_dir)
+        held = (target / "test_config.json").is_file() or has_table(target / "episodes.csv")
+        if held and not replace:
+            if ProtocolSettings.read(target) == settings:
+                return target, "kept"
+            raise RisjamError(f"{target} holds a test with other settings: --replace replaces it, or choose "
+                              "another --out")
+    elif replace:
+        target = pick_test(run_dir, settings) or run_dir / "test"
+    else:
+        target = test_target(run_dir, settings)
+        if ProtocolSettings.read(target) == settings and has_table(target / "episodes.csv"):
+            return target, "kept"
+    existed = target.is_dir() and any(target.iterdir())
+    evaluate(run_dir, settings.durations_s, settings.episodes, list(settings.jammers), settings.trajectory_episodes,
+             target, **evaluate_kw)
+    return target, "replaced" if existed else "wrote"
 
 
 def summary(episodes: pd.DataFrame) -> pd.DataFrame:
@@ -134,7 +203,8 @@ def summary(episodes: pd.DataFrame) -> pd.DataFrame:
 
 
 def summary_text(episodes_csv: str | Path) -> str:
-    """:func:`summary` of a test's ``episodes.csv`` as a short plain-text table (one block per jammer position)."""
+    """:func:`summary` of a test's ``episodes.csv`` (or ``.csv.gz``) as a short plain-text table (one block per
+    jammer position)."""
     from risjam.schema import read_table
 
     eps = read_table(Path(episodes_csv), TEST_EPISODES)
@@ -144,7 +214,7 @@ def summary_text(episodes_csv: str | Path) -> str:
     lines = [f"{algo} N={n}: means over {n_seeds} seed{'s' if n_seeds > 1 else ''} x {n_eps} test episodes per T"]
     for (jx, jy), block in table.groupby(["jammer_x", "jammer_y"], sort=True):
         lines += [f"jammer at ({jx:g}, {jy:g}) m", f"{'T (s)':>7}  {'rate (bit/s/Hz)':>15}  {'final distance (m)':>18}"
-                  f"  {'reached':>7}"]
-        lines += [f"{r.duration_s:>7g}  {r.mean_rate:>15.3f}  {r.final_distance:>18.1f}  {r.reached:>7.0%}"
+                  f"  {'reached (0-1)':>13}"]  # goal reach: a fraction everywhere (tables, claims, this summary)
+        lines += [f"{r.duration_s:>7g}  {r.mean_rate:>15.3f}  {r.final_distance:>18.1f}  {r.reached:>13.2f}"
                   for r in block.itertuples()]
     return "\n".join(lines)

@@ -40,7 +40,7 @@ from risjam.experiments.claims import (BOOT_SEED, CI_LEVEL, N_BOOT, Term, _ci, _
 from risjam.experiments.markdown import table
 from risjam.figures.beyond import CSI_FREE_ALGOS, crossover, pick_duration
 from risjam.schema import (BEYOND_TABLES, FINDINGS_CSI, FINDINGS_JAMMER_MOTION, FINDINGS_PHASE_BITS,
-                           FINDINGS_RIS_SIZE, TEST_EPISODES, read_table)
+                           FINDINGS_RIS_SIZE, TEST_EPISODES, has_table, read_table)
 
 IMPAIRMENT_UNITS = {"nmse_db": "dB", "delay_slots": "slots"}
 _MOTION = ["jammer_motion", "jammer_speed_mps", "jammer_memory", "jammer_patrol_radius_m"]
@@ -296,20 +296,30 @@ SOURCES = {"findings_csi": "beyond_csi", "findings_phase_bits": "beyond_phase_bi
            "findings_jammer_motion": "beyond_jammer_motion", "findings_ris_size": "beyond_ris_size"}
 
 
+def gathered_test_episodes(results: Path) -> pd.DataFrame:
+    """The test_episodes table of a results directory (gathered from its runs, or its old top-level file)."""
+    from risjam.experiments.gather import gathered_table
+
+    test = gathered_table(results, "test_episodes")
+    if test is None:
+        raise RisjamError(f"missing test_episodes CSV: {results / 'test_episodes.csv'}")
+    return test
+
+
 def compute(results: str | Path, n_boot: int = N_BOOT) -> dict[str, pd.DataFrame | None]:
     """Every findings table of a results directory, at the figures' T (30 s when tested, else the largest); None for
     an experiment whose ``beyond_*.csv`` is absent."""
     results = Path(results)
     out: dict[str, pd.DataFrame | None] = {}
     for name, source in SOURCES.items():
-        path = results / f"{source}.csv"
-        if not path.is_file():
+        path = results / f"{source}.csv"  # or .csv.gz
+        if not has_table(path):
             out[name] = None
             continue
         df = read_table(path, BEYOND_TABLES[source])
         t = pick_duration(df)
         if name == "findings_csi":
-            out[name] = csi_crossovers(df, read_table(results / "test_episodes.csv", TEST_EPISODES), t, n_boot)
+            out[name] = csi_crossovers(df, gathered_test_episodes(results), t, n_boot)
         else:
             fn = {"findings_phase_bits": phase_bit_losses, "findings_jammer_motion": jammer_motion_effects,
                   "findings_ris_size": ris_size_gains}[name]
@@ -412,3 +422,47 @@ def tables_markdown(tables: dict[str, pd.DataFrame | None]) -> str:
 def findings_markdown(results_dir: str | Path, n_boot: int = N_BOOT) -> str:
     """The "Beyond the paper" tables of a results directory as Markdown (see :func:`tables_markdown`)."""
     return tables_markdown(compute(results_dir, n_boot))
+
+
+# =====================================================================================================================
+# Where each system earns its rate: distance to the RIS (from the per-slot test table)
+# =====================================================================================================================
+#: radii (m) of :func:`ris_proximity`'s shares: the deep-null zone (2-5 m), N = 20's far-field distance at ~755 MHz
+#: (8.2 m, inside 10 m) and N = 40's (17.7 m, inside 20 m)
+PROXIMITY_RADII_M = (2, 5, 10, 20)
+
+
+def ris_proximity(steps: pd.DataFrame, q_ris: Sequence[float], nominal_only: bool = True) -> pd.DataFrame:
+    """Per (algo, n_elements, seed, duration_s) of a ``test_steps`` table: the closest approach to q_R (m) and the
+    share of the summed rate R_U^t earned in slots within 2 / 5 / 10 / 20 m of q_R (schema ``RIS_PROXIMITY``).
+
+    Why: the far-field RIS model and ideal hardware let a flight earn most of its rate next to the RIS (Baseline 3 at
+    T = 30 s: 1.4 m from q_R), where neither holds.  ``nominal_only``: only rows flown against the scenario's jammer
+    (the robustness positions are other missions).  Pure: reads no files; a system with zero summed rate gets shares
+    0 (the table admits no NaN).  Rows are sorted by the key.
+    """
+    need = ["algo", "n_elements", "seed", "duration_s", "episode", "x", "y", "z", "rate"]
+    missing = [c for c in need + (["nominal"] if nominal_only else []) if c not in steps.columns]
+    if missing:
+        raise RisjamError(f"test_steps table lacks columns {missing}")
+    df = steps[steps["nominal"].astype(bool)] if nominal_only else steps
+    q = np.asarray(q_ris, dtype=np.float64).reshape(3)
+    dist = np.sqrt((df["x"].to_numpy(float) - q[0]) ** 2 + (df["y"].to_numpy(float) - q[1]) ** 2
+                   + (df["z"].to_numpy(float) - q[2]) ** 2)
+    rate = df["rate"].to_numpy(float)
+    work = pd.DataFrame({"algo": df["algo"].astype(str).to_numpy(), "n_elements": df["n_elements"].to_numpy(np.int64),
+                         "seed": df["seed"].to_numpy(np.int64), "duration_s": df["duration_s"].to_numpy(float),
+                         "episode": df["episode"].to_numpy(np.int64), "dist": dist, "rate": rate})
+    for r in PROXIMITY_RADII_M:
+        work[f"near_{r}"] = np.where(dist <= r, rate, 0.0)
+    key = ["algo", "n_elements", "seed", "duration_s"]
+    g = work.groupby(key, sort=True)
+    out = g.agg(episodes=("episode", "nunique"), closest_m=("dist", "min"), total=("rate", "sum"),
+                **{f"near_{r}": (f"near_{r}", "sum") for r in PROXIMITY_RADII_M}).reset_index()
+    total = out.pop("total").to_numpy(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for r in PROXIMITY_RADII_M:
+            out[f"share_{r}m"] = np.where(total != 0, out.pop(f"near_{r}").to_numpy(float) / total, 0.0)
+    out["episodes"] = out["episodes"].astype(np.int64)
+    return out[["algo", "n_elements", "seed", "duration_s", "episodes", "closest_m",
+                *(f"share_{r}m" for r in PROXIMITY_RADII_M)]]

@@ -1,4 +1,6 @@
-"""`risjam plot`: the figures of any runs (a run directory, a directory of runs, a gathered reproduction), from CSV."""
+"""`risjam plot`: the figures of any runs (a run directory, a directory of runs, a gathered reproduction), from CSV.
+
+The glue between storage (reading a results directory) and the figures (tables in, figures out)."""
 
 from __future__ import annotations
 
@@ -33,3 +35,16 @@ def plot(sources: Sequence[str | os.PathLike], out_dir: str | os.PathLike | None
     for path in drawn.paths:
         echo(f"{'unchanged' if path in unchanged else 'wrote'} {path}")
     return drawn.paths
+
+
+def render(results_dir: str | os.PathLike, out_dir: str | os.PathLike, figs: str | int | Iterable[str | int] = "all",
+           notice: Callable[[str], None] | None = None) -> list[Path]:
+    """Draw the requested figures from the tidy CSVs of ``results_dir`` into ``out_dir/figN.{pdf,png}`` (see
+    :func:`risjam.figures.render.draw`); returns the figure files (written, or already identical)."""
+    from risjam.experiments.gather import read_results
+    from risjam.figures.render import draw, figure_ids, inputs
+
+    results_dir = Path(results_dir)
+    figure_ids(figs)  # an unknown id fails before any file is read
+    tables = read_results(results_dir, inputs(figs)) if results_dir.is_dir() else {}
+    return draw(tables, out_dir, figs, notice).paths

@@ -2,6 +2,10 @@
 reference flights, test all of them with the same protocol, gather tidy CSVs, run the beyond-the-paper experiments,
 render Figs 4-15, summarise.
 
+Each table is stored once: the train and test tables stay in their run directories (``.csv.gz`` when large,
+:func:`risjam.schema.write_table`), and ``<out>/gathered.json`` lists the runs and tests gathered, from which readers
+(figures, claims, findings, compare) gather them on the fly (:func:`risjam.experiments.gather.gathered_tables`).
+
 Each system is one sweep job writing its own run directory ``<out>/runs/<algo>-N<n>/``; the job is complete iff its
 test directory holds ``DONE``, so a re-run after an interruption (or from a committed ``results/``) only does what is
 missing.  An existing test with other settings (e.g. a user's own ``risjam test``) is never replaced: the protocol's
@@ -34,10 +38,11 @@ import pandas as pd
 
 from risjam.errors import RisjamError
 from risjam.experiments.gather import GatheredRun, ProtocolSettings, gather, is_run_dir, pick_test, tables, test_target
+from risjam.experiments.gather import RUN_TABLES, write_index
 from risjam.experiments.gather import landmarks as scenario_landmarks
-from risjam.experiments.gather import write_tables
 from risjam.experiments.profiles import Profile
 from risjam.experiments.rundir import mark_complete, read_config
+from risjam.schema import LANDMARKS, has_table, write_table
 
 # (algo, N) of Fig 4 (a)-(f); Baseline 1 has no RIS.
 TRAINED_SYSTEMS: tuple[tuple[str, int], ...] = (
@@ -275,7 +280,7 @@ def beyond_up_to_date(out: Path, name: str, record: dict[str, Any]) -> bool:
         had = json.loads((Path(out) / f"{table}.json").read_text()).get("inputs")
     except (OSError, ValueError, AttributeError):
         return False
-    return (Path(out) / f"{table}.csv").is_file() and had == record
+    return has_table(Path(out) / f"{table}.csv") and had == record
 
 
 def beyond_job(name: str, runs: list[str], out: str, settings: dict[str, Any], inputs: dict[str, Any],
@@ -363,7 +368,7 @@ def reproduce_all(profile: Profile, out: str | Path, executor: str = "local", ad
     now; a figure lacking its inputs is skipped with a notice.
     """
     from risjam.experiments.executors import Job, run_sweep
-    from risjam.figures import render
+    from risjam.experiments.plot import render
     from risjam.scenario import load_scenario
 
     out = Path(out)
@@ -400,8 +405,12 @@ def reproduce_all(profile: Profile, out: str | Path, executor: str = "local", ad
         path = runs_dir / system.name
         if is_run_dir(path) and path not in kept and system not in systems:
             echo(f"note: {path} not gathered: it has no complete test with profile {profile.name}'s protocol")
-    tabs = tables(runs, echo) if runs else {"landmarks": scenario_landmarks(load_scenario(overrides))}
-    write_tables(tabs, out)
+    marks = tables(runs, echo, names=())["landmarks"] if runs else scenario_landmarks(load_scenario(overrides))
+    write_table(marks, out / "landmarks.csv", LANDMARKS)
+    write_index(out, runs)  # the train / test tables stay in the runs, gathered from this list when read
+    for name in RUN_TABLES:  # a gathered copy of an older version: a stale duplicate now
+        for stale in (out / f"{name}.csv", out / f"{name}.csv.gz"):
+            stale.unlink(missing_ok=True)
     failed = dict(report.failed)
     if beyond:
         extra = beyond_jobs(runs, out, profile, echo, experiments)

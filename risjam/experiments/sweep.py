@@ -2,15 +2,20 @@
 
 A *point* is one assignment of the swept keys.  ``grid`` options span their product; ``vary`` options are swept one
 at a time around the defaults (each varied key takes its values while the other varied keys keep the default), and
-the two combine as product(grid) x union(vary).  Every (system, point) is one job that trains all seeds side by side
+the two combine as product(grid) x union(vary).  ``point`` options add explicit points, e.g. the learner ablation's
+``--point paper --point clock=true --point clock=true,terminal=true`` (``paper`` or an empty text = no key: the
+paper's configuration); they join the vary points: product(grid) x (union(vary) + points), and the default point is
+then swept only if given (``--point paper``) or implied by ``--vary``.  Every (system, point) is one job that trains all seeds side by side
 as one ensemble, then runs the test protocol; its run directory is
 
     <out>/runs/<system>/<key=value,key=value>/      (complete iff test/DONE exists)
 
-so a re-run skips finished points and resumes unfinished ones.  Baseline 1 (no RIS) skips the ``--vary`` points that
+so a re-run skips finished points and resumes unfinished ones, and a later invocation with more points into the same
+``out`` adds them.  Baseline 1 (no RIS) skips the ``--vary`` points that
 change only RIS keys (:data:`RIS_ONLY_KEYS`): they cannot change its result.  ``<out>/sweep.csv`` (schema :func:`sweep_table`) has
-one row per (point, system, seed, T): the swept keys as columns, with the value each point used, the test metrics
-averaged over the test episodes, and the median finishing distance (the ζ calibration rule's statistic).
+one row per (point, system, seed, T) of every complete run under ``<out>/runs`` (this invocation's or an earlier
+one's): the keys swept by any of them as columns, with the value each point used, the test metrics averaged over the
+test episodes, and the median finishing distance (the ζ calibration rule's statistic).
 """
 
 from __future__ import annotations
@@ -62,9 +67,11 @@ def parse_axes(items: Iterable[str] | None, option: str) -> dict[str, list[str]]
         if "=" not in item:
             raise RisjamError(f"{option} {item!r} is not of the form key=v1,v2,...")
         key, raw = (s.strip() for s in item.split("=", 1))
-        values = [v.strip() for v in raw.split(",") if v.strip()]
-        if not values:
+        values = [v.strip() for v in raw.split(",")]
+        if not any(values):
             raise RisjamError(f"{option} {key!r} has an empty grid")
+        if not all(values):  # "1,,3" or "1,3,": a typo, not a two-point grid
+            raise RisjamError(f"{option} {item}: an empty item; expected comma-separated values")
         if key in axes:
             raise RisjamError(f"{option} {key!r} is given twice")
         if len(set(values)) != len(values):
@@ -79,13 +86,54 @@ def parse_axes(items: Iterable[str] | None, option: str) -> dict[str, list[str]]
     return axes
 
 
-def points(grid: Mapping[str, list[str]], vary: Mapping[str, list[str]]) -> list[dict[str, str]]:
-    """product(grid) x union over vary keys of their values (others at default); duplicates removed, order kept."""
+#: ``--point`` texts naming the point with no key (the paper's configuration; directory ``default``)
+PAPER_POINT = ("paper", "default", "")
+
+
+def parse_points(items: Iterable[str] | None, option: str = "--point",
+                 base_hp: Mapping[str, str] | None = None) -> list[dict[str, str]]:
+    """``["paper", "clock=true,terminal=true"]`` -> [{}, {"clock": "true", "terminal": "true"}]; scenario values are
+    validated as for ``--grid``, a point's hyperparameters together, over ``base_hp`` (e.g. terminal needs clock)."""
+    from risjam.agents.td3 import TD3Config, config_for
+
+    bools = {f.name for f in fields(TD3Config) if f.type in (bool, "bool")}
+    out: list[dict[str, str]] = []
+    for item in items or []:
+        text = item.strip()
+        point: dict[str, str] = {}
+        if text.lower() not in PAPER_POINT:
+            for part in text.split(","):
+                if "=" not in part:
+                    raise RisjamError(f"{option} {item!r}: {part.strip()!r} is not of the form key=value "
+                                      "(a point is key=value,key=value or 'paper')")
+                key, value = (x.strip() for x in part.split("=", 1))
+                if key in point:
+                    raise RisjamError(f"{option} {item!r} gives {key!r} twice")
+                if not value:
+                    raise RisjamError(f"{option} {item!r}: {key!r} has no value")
+                if _kind(key) == "scenario":
+                    parse_axes([f"{key}={value}"], option)  # the value checks of --grid
+                point[key] = value.lower() if key in bools else value
+            config_for("td3", {**(base_hp or {}), **{k: v for k, v in point.items() if _kind(k) == "hp"}})
+        if point in out:
+            raise RisjamError(f"{option} {item!r} is given twice")
+        out.append(point)
+    return out
+
+
+def points(grid: Mapping[str, list[str]], vary: Mapping[str, list[str]],
+           explicit: Sequence[Mapping[str, str]] = ()) -> list[dict[str, str]]:
+    """product(grid) x (union over vary keys of their values (others at default) + the explicit points); duplicates
+    removed, order kept."""
     overlap = set(grid) & set(vary)
     if overlap:
         raise RisjamError(f"sweep keys {sorted(overlap)} are both in --grid and --vary")
+    clash = set(grid) & {k for p in explicit for k in p}
+    if clash:
+        raise RisjamError(f"sweep keys {sorted(clash)} are both in --grid and --point")
     base = [dict(zip(grid, combo)) for combo in itertools.product(*grid.values())] or [{}]
-    singles: list[dict[str, str]] = [{}] if not vary else [{}] + [{k: v} for k, vs in vary.items() for v in vs]
+    singles: list[dict[str, str]] = [] if explicit and not vary else [{}]
+    singles += [{k: v} for k, vs in vary.items() for v in vs] + [dict(p) for p in explicit]
     out, seen = [], set()
     for b in base:
         for s in singles:
@@ -150,7 +198,8 @@ def run_sweep_grid(systems: Sequence[tuple[str, int]], grid: Mapping[str, list[s
                    durations_s: Sequence[float] = (30.0,), scenario_overrides: Mapping[str, str] | None = None,
                    hp_overrides: Mapping[str, str] | None = None, executor: str = "local",
                    address: str | None = None, max_workers: int | None = None,
-                   echo: Callable[[str], None] = print) -> pd.DataFrame:
+                   echo: Callable[[str], None] = print,
+                   explicit_points: Sequence[Mapping[str, str]] = ()) -> pd.DataFrame:
     """Run every (system, point) not yet complete, then gather ``out/sweep.csv``; returns that table."""
     from risjam.experiments.executors import Job, run_sweep
 
@@ -159,7 +208,7 @@ def run_sweep_grid(systems: Sequence[tuple[str, int]], grid: Mapping[str, list[s
     if not durations_s or any(t <= 0 for t in durations_s):
         raise RisjamError("sweep needs positive test durations")
     prof = profile.replace(durations_s=tuple(float(t) for t in durations_s))
-    pts = points(grid, vary)
+    pts = points(grid, vary, explicit_points)
     jobs = []
     for p in pts:
         sc = {**base_sc, **{k: v for k, v in p.items() if _kind(k) == "scenario"}}
@@ -174,7 +223,7 @@ def run_sweep_grid(systems: Sequence[tuple[str, int]], grid: Mapping[str, list[s
                                     "run_parent": str(run_parent)},
                             run_dir=run_parent / "test"))
     spec = {"systems": [system_name(a, n) for a, n in systems], "grid": dict(grid), "vary": dict(vary),
-            "profile": prof.to_dict(), "scenario_overrides": base_sc, "hp_overrides": base_hp}
+            "points": [point_name(p) for p in explicit_points], "profile": prof.to_dict(), "scenario_overrides": base_sc, "hp_overrides": base_hp}
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "sweep_config.json", json.dumps(spec, indent=2) + "\n")
     start, done = time.monotonic(), [0]
@@ -187,7 +236,8 @@ def run_sweep_grid(systems: Sequence[tuple[str, int]], grid: Mapping[str, list[s
     echo(f"sweep: {len(pts)} points x {len(systems)} systems, seeds {list(prof.seeds)}, "
          f"{prof.episodes} episodes -> {out}")
     report = run_sweep(jobs, executor=executor, max_workers=max_workers, address=address, on_event=on_event)
-    table = summarise(out, list(grid), list(vary))
+    point_keys = [k for p in explicit_points for k in p if k not in vary]
+    table = summarise(out, list(grid), [*vary, *dict.fromkeys(point_keys)])
     echo(f"sweep finished in {time.monotonic() - start:.1f} s; {len(table)} rows in {out / SWEEP_CSV}")
     if report.failed:
         raise RisjamError("failed sweep points: " + "; ".join(f"{k}: {v}" for k, v in report.failed.items()))
@@ -197,31 +247,42 @@ def run_sweep_grid(systems: Sequence[tuple[str, int]], grid: Mapping[str, list[s
 # ---------------------------------------------------------------------------------------------------------- gather
 def _recorded_value(config: Mapping[str, Any], key: str) -> str:
     """The value a run used for a swept key, as text (scenario, alias N, or hyperparameter)."""
+    from risjam.agents.td3 import LEARNER_OPTIONS
+
     sc, hp = config["scenario"], config["hyperparameters"]
     if key == "N":
         return str(int(sc["n_x"]) * int(sc["n_y"]))
-    value = sc[key] if key in sc else hp[key]
+    value = sc[key] if key in sc else hp[key] if key in hp else LEARNER_OPTIONS[key]  # options at default: not written
     return str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def _name_keys(name: str) -> list[str]:
+    """The keys in a point's directory name (``default``: none)."""
+    return [] if name == "default" else [part.split("=", 1)[0] for part in name.split(",") if "=" in part]
 
 
 def summarise(out: str | Path, grid_keys: Sequence[str], vary_keys: Sequence[str] = ()) -> pd.DataFrame:
     """Summarise every complete run under ``out/runs`` (:func:`risjam.experiments.gather.gather`) into
-    ``out/sweep.csv`` (atomically) and return it."""
+    ``out/sweep.csv`` (atomically) and return it.
+
+    Columns: ``grid_keys``, ``vary_keys`` and every other key named by a complete run's point (an earlier invocation's
+    ``--point``/``--vary``).  ``varied`` is the run's point keys outside ``grid_keys`` ("none" if none; joined by
+    "+" for an explicit point of several keys, e.g. ``clock+terminal``)."""
     from risjam.experiments.gather import gather
 
     out = Path(out)
-    keys = [*grid_keys, *vary_keys]
+    found = gather([out / "runs"], complete_only=True) if (out / "runs").is_dir() else []
+    keys = list(dict.fromkeys([*grid_keys, *vary_keys, *(k for g in found for k in _name_keys(g.path.name))]))
     table = sweep_table(keys)
     rows = []
-    found = gather([out / "runs"], complete_only=True) if (out / "runs").is_dir() else []
     for gathered in found:
         run, config = gathered.path, gathered.config
         eps = read_table(gathered.test_dir / "episodes.csv", TEST_EPISODES)
         values = {k: _recorded_value(config, k) for k in keys}
-        varied = [k for k in vary_keys if any(part.startswith(f"{k}=") for part in run.name.split(","))]
+        varied = ["+".join(k for k in _name_keys(run.name) if k not in grid_keys)]
         algo = config["algo"]  # the algorithm: a phase_bits point is a point, not another system (td3-b1)
         for (n, seed, dur), g in eps.groupby(["n_elements", "seed", "duration_s"]):
-            rows.append({**values, "point": run.name, "varied": varied[0] if varied else "none", "algo": algo,
+            rows.append({**values, "point": run.name, "varied": varied[0] or "none", "algo": algo,
                          "n_elements": n, "seed": seed, "duration_s": dur,
                          "episodes": len(g), "mean_rate": g.mean_rate.mean(),
                          "final_distance": float(np.median(g.final_distance)),
@@ -275,16 +336,18 @@ def choice_effects(sweep: pd.DataFrame, duration_s: float = 30.0, level: float =
     base = df[df.varied == "none"]
     rows = []
     for (point, varied, algo, n), g in df[df.varied != "none"].groupby(["point", "varied", "algo", "n_elements"]):
+        vkeys = varied.split("+")  # an explicit point may set several keys
         same = np.ones(len(base), dtype=bool)
         for k in keys:
-            if k != varied:  # the default point with the same --grid values
+            if k not in vkeys:  # the default point with the same --grid values
                 same &= (base[k] == g[k].iloc[0]).to_numpy()
         b = base[same & (base.algo == algo).to_numpy() & (base.n_elements == n).to_numpy()]
         if b.empty:
             continue
-        grid = "".join(f", {k}={g[k].iloc[0]}" for k in keys if k != varied and base[k].nunique() > 1)
-        row = {"system": system_name(algo, int(n)) + grid, "key": varied, "value": str(g[varied].iloc[0]),
-               "default": str(b[varied].iloc[0]), "seeds": len(g)}
+        grid = "".join(f", {k}={g[k].iloc[0]}" for k in keys if k not in vkeys and base[k].nunique() > 1)
+        row = {"system": system_name(algo, int(n)) + grid, "key": varied,
+               "value": ",".join(str(g[k].iloc[0]) for k in vkeys),
+               "default": ",".join(str(b[k].iloc[0]) for k in vkeys), "seeds": len(g)}
         for metric, name in (("mean_rate", "rate"), ("final_distance", "distance")):
             x, y = g[metric].to_numpy(float), b[metric].to_numpy(float)
             d = x.mean() - y.mean()

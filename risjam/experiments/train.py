@@ -4,7 +4,13 @@
 episodes together through :class:`BatchSim` with B = S (episode e of seed s uses sim key ``(s, e)``, e 1-based) and
 makes one gradient update per env step per member, exactly as single-seed TD3 does.  The first
 ``profile.warmup_steps`` steps of every seed take uniform-random actions and make no updates (not in the paper; SB3's
-``learning_starts``).  Rewards and observations are used as the simulator gives them (no scaling).
+``learning_starts``).  Rewards and observations are used as the simulator gives them (no scaling) unless a learner
+option of :class:`~risjam.agents.td3.TD3Config` asks otherwise (``clock``: the sim appends the remaining time;
+``terminal``: the last slot's transition is stored as terminal; ``reward_scale``).
+
+Collapse diagnostics per (seed, episode) in train.csv: ``saturation``, the fraction of the slots' action components
+with |mu(s)| >= :data:`SATURATION_LEVEL` (the noise-free actor output, evaluated in warm-up too), and
+``closest_ris_m``, min over slots t = 1..T_w of ||q_t - q_R|| (NaN for a sim without a scenario, e.g. a test toy).
 
 Run directory (docs/CONTRACTS.md): ``config.json``, ``train.csv`` (schema TRAIN, rewritten atomically at every
 checkpoint), ``checkpoints/latest.pt`` (everything needed to resume bit-exactly at an episode boundary), ``policy.pt``
@@ -35,12 +41,16 @@ import torch
 from risjam.agents.td3 import TD3Config, TD3Ensemble, config_for, mlp_forward
 from risjam.atomic import atomic_write_bytes, atomic_write_text, ensure_writable_dir
 from risjam.errors import RisjamError
+from risjam.experiments.blobs import blob_bytes, load_blob, save_blob
 from risjam.experiments.profiles import Profile
 from risjam.experiments.rundir import DONE, provenance
 from risjam.schema import TRAIN, system_name, write_table
 
 ALGOS = ("td3", "ddpg", "baseline1", "baseline2")
 CHECKPOINT = "checkpoints/latest.pt"
+#: |mu(s)| at or above this counts as a saturated action component (pre-tanh |x| >= atanh(0.99) = 2.65, where
+#: tanh' = 1 - mu^2 <= 0.02: the actor's gradient through that component is below 2 % of its unsaturated value)
+SATURATION_LEVEL = 0.99
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -53,12 +63,13 @@ def system_scenario(algo: str, scenario):
     return scenario.replace(ris=False) if algo == "baseline1" else scenario
 
 
-def make_sim(algo: str, scenario):
-    """BatchSim for ``algo``; Baseline 2 (and the other perfect-CSI systems) set the phases by their own solver."""
+def make_sim(algo: str, scenario, clock: bool = False):
+    """BatchSim for ``algo``; Baseline 2 (and the other perfect-CSI systems) set the phases by their own solver.
+    ``clock``: observations carry the remaining mission time (the learner's clock option)."""
     from risjam.baselines.systems import phase_solver_for
     from risjam.sim.batch import BatchSim
 
-    return BatchSim(scenario, phase_solver=phase_solver_for(algo, scenario))
+    return BatchSim(scenario, phase_solver=phase_solver_for(algo, scenario), clock=clock)
 
 
 def _after_episode(episode: int) -> None:
@@ -144,12 +155,18 @@ def run_episode(agent: TD3Ensemble, sim, episode: int, n_steps: int, warmup_step
     ep_rate = np.zeros(S)
     agent.critic_loss_sum.zero_()
     distance = np.full(S, np.nan)
+    q_ris = getattr(getattr(sim, "sc", None), "q_ris", None)  # None: a toy or wrapped sim without a scenario
+    closest_ris = np.full(S, np.inf if q_ris is not None else np.nan)
+    saturated = torch.zeros(S, dtype=torch.float64)  # saturated (slot, component) pairs of mu(s)
+    terminal = agent.cfg.terminal
     target = noise.get("target")
     for t in range(n_steps):
+        mu = agent.act(obs.unsqueeze(1))[:, 0]  # noise-free mu(s), in warm-up too (the saturation diagnostic)
+        saturated += (mu.abs() >= SATURATION_LEVEL).sum(dim=1)
         if state.global_step < warmup_steps:
             action = noise["uniform_action"][t]
         else:
-            action = agent.act(obs.unsqueeze(1))[:, 0].add_(noise["explore"][t]).clamp_(-1.0, 1.0)
+            action = mu.add_(noise["explore"][t]).clamp_(-1.0, 1.0)
         a_np = action.numpy()
         if not np.isfinite(a_np).all():
             _raise_nonfinite("action", episode, agent.seeds, np.isfinite(a_np).all(axis=1))
@@ -157,7 +174,10 @@ def run_episode(agent: TD3Ensemble, sim, episode: int, n_steps: int, warmup_step
         if not np.isfinite(res.reward).all():
             _raise_nonfinite("reward", episode, agent.seeds, np.isfinite(res.reward))
         next_obs = torch.from_numpy(np.ascontiguousarray(res.obs, dtype=np.float32))
-        agent.replay.add(obs, action, torch.from_numpy(res.reward), next_obs)
+        if terminal:
+            agent.replay.add(obs, action, torch.from_numpy(res.reward), next_obs, done=res.done)
+        else:
+            agent.replay.add(obs, action, torch.from_numpy(res.reward), next_obs)
         state.global_step += 1
         if state.global_step > warmup_steps:
             agent.update(noise["sample"][t], None if target is None else target[t])
@@ -165,6 +185,8 @@ def run_episode(agent: TD3Ensemble, sim, episode: int, n_steps: int, warmup_step
         ep_reward += res.reward
         ep_rate += res.rate
         distance = res.distance
+        if q_ris is not None:
+            np.minimum(closest_ris, np.linalg.norm(res.position - q_ris, axis=-1), out=closest_ris)
         if res.done:
             n_steps = t + 1
             break
@@ -173,7 +195,8 @@ def run_episode(agent: TD3Ensemble, sim, episode: int, n_steps: int, warmup_step
         _raise_nonfinite("critic loss", episode, agent.seeds, np.isfinite(loss))
     return [
         {"seed": s, "episode": episode, "episode_reward": float(ep_reward[i]), "mean_rate": float(ep_rate[i] / n_steps),
-         "final_distance": float(distance[i]), "steps": n_steps}
+         "final_distance": float(distance[i]), "steps": n_steps,
+         "saturation": float(saturated[i]) / (n_steps * agent.act_dim), "closest_ris_m": float(closest_ris[i])}
         for i, s in enumerate(agent.seeds)
     ]
 
@@ -229,14 +252,14 @@ def _resume_state(run_dir: Path, config: dict, agent: TD3Ensemble) -> tuple[Loop
     if ck_path.exists():
         if not cfg_path.exists():
             raise RisjamError(f"cannot resume {run_dir}: {CHECKPOINT} exists but config.json is missing")
+        ck = load_blob(ck_path, "checkpoint")  # weights_only: refuses a file whose unpickling could run code
         try:
-            ck = torch.load(ck_path, weights_only=False)
             agent_state, state, rows = ck["agent"], LoopState(ck["episode"], ck["global_step"]), list(ck["rows"])
         except Exception as exc:
             raise RisjamError(f"corrupt checkpoint {ck_path}: {_one_line(exc)}") from None
         agent.load_state_dict(agent_state)
         return state, rows
-    kept = [name for name in ("train.csv", "policy.pt") if (run_dir / name).exists()]
+    kept = [name for name in ("train.csv", "train.csv.gz", "policy.pt") if (run_dir / name).exists()]
     if kept:
         raise RisjamError(f"cannot resume {run_dir}: it has {' and '.join(kept)} but no checkpoint {CHECKPOINT}; "
                           "resuming would restart at episode 1 and overwrite them (use a new run name)")
@@ -248,11 +271,10 @@ def _one_line(exc: BaseException) -> str:
 
 
 def _save_checkpoint(run_dir: Path, agent: TD3Ensemble, state: LoopState, rows: list[dict], algo: str, n: int) -> None:
-    buf = io.BytesIO()
-    torch.save({"agent": agent.state_dict(with_replay=True), "episode": state.episode,
-                "global_step": state.global_step, "rows": rows}, buf)
+    data = blob_bytes({"agent": agent.state_dict(with_replay=True), "episode": state.episode,
+                       "global_step": state.global_step, "rows": rows})
     _write_rows(run_dir, rows, algo, n)  # train.csv first: it never runs ahead of the checkpoint
-    atomic_write_bytes(run_dir / CHECKPOINT, buf.getvalue())
+    atomic_write_bytes(run_dir / CHECKPOINT, data)
 
 
 def _write_rows(run_dir: Path, rows: list[dict], algo: str, n: int) -> None:
@@ -263,11 +285,9 @@ def _write_rows(run_dir: Path, rows: list[dict], algo: str, n: int) -> None:
 
 
 def _save_policy(run_dir: Path, agent: TD3Ensemble, algo: str, n: int) -> None:
-    buf = io.BytesIO()
-    torch.save({"actor": agent.actor.flat.clone(), "sizes": list(agent.actor.sizes), "seeds": list(agent.seeds),
-                "obs_dim": agent.obs_dim, "act_dim": agent.act_dim, "hyperparameters": agent.cfg.to_dict(),
-                "algo": algo, "n_elements": n}, buf)
-    atomic_write_bytes(run_dir / "policy.pt", buf.getvalue())
+    save_blob(run_dir / "policy.pt", {"actor": agent.actor.flat.clone(), "sizes": list(agent.actor.sizes),
+                                      "seeds": list(agent.seeds), "obs_dim": agent.obs_dim, "act_dim": agent.act_dim,
+                                      "hyperparameters": agent.cfg.to_dict(), "algo": algo, "n_elements": n})
 
 
 @contextlib.contextmanager
@@ -296,6 +316,7 @@ def train(
     progress: bool | Literal["bar", "lines"] = True,
     run_name: str | None = None,
     stop: StopRequest | None = None,
+    label: str | None = None,
 ) -> Path:
     """Train ``algo`` on ``scenario`` for ``profile.episodes`` episodes x every seed of ``profile``; return the run dir.
 
@@ -313,7 +334,8 @@ def train(
     cfg = config_for(algo, hp_overrides)
     sc = system_scenario(algo, scenario)
     n = sc.n_elements if sc.ris else 0
-    label = system_name(algo, sc.phase_bits)  # the algo column of train.csv (risjam.schema.system_name)
+    system = system_name(algo, sc.phase_bits)  # the algo column of train.csv (risjam.schema.system_name) ...
+    label = label or system  # ... or the user's --label (kept in config.json, so the test tables carry it too)
     run_dir = Path(out_dir) / (run_name or f"{algo}-N{n}")
     if (run_dir / DONE).exists() and resume:
         return run_dir
@@ -323,9 +345,10 @@ def train(
     ensure_writable_dir(out_dir)
 
     torch.set_num_threads(1)  # small MLPs are overhead-bound: one thread per process is fastest (and deterministic)
-    sim = make_sim(algo, sc)
+    sim = make_sim(algo, sc, clock=True) if cfg.clock else make_sim(algo, sc)
     agent = TD3Ensemble(sim.obs_dim, sim.action_dim, cfg, profile.seeds)
     config = _config_dict(algo, sc, profile, cfg, sim.obs_dim, sim.action_dim)
+    config.update({"label": label} if label != system else {})
     state, rows = _resume_state(run_dir, config, agent) if resume and run_dir.is_dir() else (LoopState(), [])
     ensure_writable_dir(run_dir)
     atomic_write_text(run_dir / "config.json", json.dumps(config, indent=2, default=str) + "\n")
@@ -445,6 +468,8 @@ class Policy:
         self.obs_dim, self.act_dim = int(blob["obs_dim"]), int(blob["act_dim"])
         self.algo, self.n_elements = blob.get("algo"), blob.get("n_elements")
         self.hyperparameters = dict(blob["hyperparameters"])
+        #: trained with the clock option: fly it in a ``BatchSim(clock=True)`` (the test protocol does)
+        self.clock = bool(self.hyperparameters.get("clock", False))
         self._net = StackedMLP(blob["sizes"], len(self.seeds), tanh_out=True)
         self._net.flat.copy_(blob["actor"])
 
@@ -461,11 +486,11 @@ def load_policy(run_dir: Path) -> Policy:
     path = Path(run_dir) / "policy.pt"
     if not path.is_file():
         raise RisjamError(f"missing policy file {path} (is the training run complete?)")
+    blob = load_blob(path, "policy file")  # weights_only: refuses a file whose unpickling could run code
     try:
-        blob = torch.load(path, weights_only=False)
-    except Exception as exc:
-        raise RisjamError(f"corrupt policy file {path}: {exc}") from None
-    return Policy(blob)
+        return Policy(blob)
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise RisjamError(f"corrupt policy file {path}: {_one_line(exc)}") from None
 
 
 # ---------------------------------------------------------------------------------------------------------------------

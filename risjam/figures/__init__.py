@@ -1,14 +1,15 @@
-"""Figures 4-10 of the paper (Section V) and the jammer-robustness extension (Fig. 11).
+"""The figures: Figs 4-10 of the paper (Section V), the jammer-robustness Fig 11, the beyond-the-paper Figs 12-15,
+the sweep (sensitivity) figure and the actor-saturation diagnostic.
 
 One function per figure, tidy DataFrames (risjam.schema) in, :class:`matplotlib.figure.Figure` out; never imports
 the simulator, agents, baselines or experiments, so every figure can be redrawn from the CSV files alone.
-:func:`render` draws a selection straight from a results directory, :func:`draw` from tables in memory.
+:func:`draw` draws a selection from tables in memory (the plot glue reads a results directory and calls it).
 """
 
-from risjam.figures.render import FIGURES, draw, figure_ids, render
+from risjam.figures.render import FIGURES, draw, figure_ids
 from risjam.figures.robustness import fig11
 from risjam.figures.testing import fig7, fig8, fig9, fig10
 from risjam.figures.training import fig4
 from risjam.figures.trajectory import fig5, fig6
 
-__all__ = ["FIGURES", "draw", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig11", "figure_ids", "render"]
+__all__ = ["FIGURES", "draw", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig11", "figure_ids"]

@@ -25,7 +25,7 @@ from risjam.figures.data import landmark_jammer
 from risjam.figures.robustness import fig11
 from risjam.figures.style import close, to_bytes
 from risjam.figures.testing import fig7, fig8, fig9, fig10
-from risjam.figures.training import fig4
+from risjam.figures.training import fig4, fig_saturation
 from risjam.figures.trajectory import fig5, fig6
 from risjam.schema import (BEYOND_CSI, BEYOND_JAMMER_MOTION, BEYOND_PHASE_BITS, BEYOND_RIS_SIZE, BEYOND_TABLES,
                            LANDMARKS, TABLES, TEST_EPISODES, TEST_STEPS, TRAIN, Table, read_sweep, read_table)
@@ -47,7 +47,10 @@ FIGURES: dict[str, tuple[Callable[..., Figure], tuple[Table, ...]]] = {
     "13": (fig13, (BEYOND_PHASE_BITS,)),
     "14": (fig14, (BEYOND_JAMMER_MOTION,)),
     "15": (fig15, (BEYOND_RIS_SIZE, TEST_EPISODES)),
+    "saturation": (fig_saturation, (TRAIN,)),
 }
+#: diagnostic figures (not the paper's) -> (table, column): "all" draws them only where that column is recorded
+DIAGNOSTIC_FIGS = {"saturation": ("train", "saturation")}
 #: figures of the beyond-the-paper experiments (``risjam beyond ...``): "all" draws them only where their own table
 #: (the first they read) exists in the results directory
 OPTIONAL_FIGS = ("12", "13", "14", "15")
@@ -83,21 +86,6 @@ class Drawn:
     skipped: dict[str, str] = field(default_factory=dict)
 
 
-def read_results(results_dir: str | os.PathLike, names: Iterable[str] | None = None) -> dict[str, pd.DataFrame]:
-    """The tidy tables present in a results directory (all, or those in ``names``), by table name (``sweep`` for
-    ``sweep.csv``); absent files are simply absent, a corrupt one raises :class:`RisjamError`."""
-    results_dir = Path(results_dir)
-    wanted = None if names is None else set(names)
-    out: dict[str, pd.DataFrame] = {}
-    for table in (*TABLES.values(), *BEYOND_TABLES.values()):
-        path = results_dir / f"{table.name}.csv"
-        if (wanted is None or table.name in wanted) and path.is_file():
-            out[table.name] = read_table(path, table)
-    if (wanted is None or SWEEP in wanted) and (results_dir / "sweep.csv").is_file():
-        out[SWEEP] = read_sweep(results_dir / "sweep.csv")
-    return out
-
-
 def inputs(figs: str | int | Iterable[str | int] = "all") -> set[str]:
     """Names of the tables a figure selection reads (landmarks.csv too where it names the nominal jammer)."""
     ids = figure_ids(figs)
@@ -122,10 +110,11 @@ def draw(tables: Mapping[str, pd.DataFrame], out_dir: str | os.PathLike,
     out_dir = Path(out_dir)
     if isinstance(figs, str) and figs.strip().lower() == "all":
         ids = [f for f in ids if f not in OPTIONAL_FIGS or FIGURES[f][1][0].name in tables]
+        ids = [f for f in ids if f not in DIAGNOSTIC_FIGS or _recorded(tables, *DIAGNOSTIC_FIGS[f])]
     drawn = Drawn()
     rendered: list[tuple[Path, bytes]] = []
     for fid in ids:
-        name = "sensitivity" if fid in SWEEP_FIGURES else f"fig{fid}"
+        name = f"fig{fid}" if fid.isdigit() else fid  # sensitivity.png, saturation.png
         try:
             missing = [t for t in _inputs(fid) if t not in tables]
             if missing:
@@ -144,6 +133,12 @@ def draw(tables: Mapping[str, pd.DataFrame], out_dir: str | os.PathLike,
             atomic_write_bytes(path, data)
         drawn.paths.append(path)
     return drawn
+
+
+def _recorded(tables: Mapping[str, pd.DataFrame], table: str, column: str) -> bool:
+    """Whether ``tables[table]`` has ``column`` with at least one value (files written before it lack it)."""
+    df = tables.get(table)
+    return df is not None and column in df.columns and bool(df[column].notna().any())
 
 
 def _render_one(fid: str, name: str, tables: Mapping[str, pd.DataFrame], out_dir: Path) -> list[tuple[Path, bytes]]:
@@ -170,13 +165,3 @@ def _render_one(fid: str, name: str, tables: Mapping[str, pd.DataFrame], out_dir
         close(fig)
 
 
-def render(
-    results_dir: str | os.PathLike, out_dir: str | os.PathLike, figs: str | int | Iterable[str | int] = "all",
-    notice: Callable[[str], None] | None = None,
-) -> list[Path]:
-    """Draw the requested figures from the tidy CSVs of ``results_dir`` into ``out_dir/figN.{pdf,png}`` (see
-    :func:`draw`); returns the figure files (written, or already identical)."""
-    results_dir = Path(results_dir)
-    figure_ids(figs)  # an unknown id fails before any file is read
-    tables = read_results(results_dir, inputs(figs)) if results_dir.is_dir() else {}
-    return draw(tables, out_dir, figs, notice).paths

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -85,6 +86,9 @@ REFERENCES: tuple[SystemStyle, ...] = (
 _BY_KEY = {s.key: s for s in (*SYSTEMS, *REFERENCES)}
 _REF_BY_ALGO = {s.algo: s for s in REFERENCES}
 _SPARE = ("#bcbd22", "#393b79", "#637939", "#843c39", "#7b4173", "#3182bd")
+_SPARE_MARKERS = ("P", "X", "H", "<", ">")
+#: markers of a system trained at b-bit phases (its system's colour, a marker of its own: Figs 7-8 show markers)
+_BITS_MARKERS = ("d", "<", ">", "1", "2")
 _NAMES = {"td3": "TD3", "ddpg": "DDPG", "baseline1": "Baseline 1", "baseline2": "Baseline 2"}
 
 
@@ -97,13 +101,15 @@ def system_style(algo: str, n_elements: int) -> SystemStyle:
     base, sep, bits = key[0].rpartition("-b")
     if sep and bits.isdigit() and base:  # trained with b-bit phases (risjam.schema.system_name): its system, dotted
         s = system_style(base, key[1])
-        return SystemStyle(key[0], key[1], f"{s.label}, trained at b={bits}", s.color, s.marker, (0, (1, 1.2)))
+        marker = next(m for m in (*_BITS_MARKERS[int(bits) % len(_BITS_MARKERS):], *_BITS_MARKERS) if m != s.marker)
+        return SystemStyle(key[0], key[1], f"{s.label}, trained at b={bits}", s.color, marker, (0, (1, 1.2)))
     if key[0] in _REF_BY_ALGO:
         ref = _REF_BY_ALGO[key[0]]
         return SystemStyle(key[0], key[1], f"{ref.label}, N={key[1]}", ref.color, ref.marker, ref.linestyle)
-    idx = (sum(map(ord, key[0])) + key[1]) % len(_SPARE)
+    idx = zlib.crc32(f"{key[0]} {key[1]}".encode())  # a run label (bring-your-own agent) or an unknown algo
     name = _NAMES.get(key[0], key[0])
-    return SystemStyle(key[0], key[1], f"{name}, N={key[1]}", _SPARE[idx], "P", "-")
+    return SystemStyle(key[0], key[1], f"{name}, N={key[1]}", _SPARE[idx % len(_SPARE)],
+                       _SPARE_MARKERS[(idx // len(_SPARE)) % len(_SPARE_MARKERS)], "-")
 
 
 def system_order(keys: list[tuple[str, int]]) -> list[tuple[str, int]]:

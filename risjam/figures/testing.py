@@ -51,7 +51,8 @@ def _metric_vs_duration(
             else:
                 err = st["std"].to_numpy()
             ax.errorbar(x, y, yerr=err, color=s.color, marker=s.marker, ls=s.linestyle, ms=3.5, capsize=2,
-                        elinewidth=0.7, capthick=0.7, label=s.label, mfc="none" if s.marker != "x" else s.color)
+                        elinewidth=0.7, capthick=0.7, label=s.label,
+                        mfc="none" if s.marker != "x" else s.color)
         ax.set_xlabel("Mission duration T (s)")
         ax.set_ylabel(f"{ylabel}\n({_SPREAD_NOTE[spread]})")
         durations = sorted(df["duration_s"].unique())
@@ -62,15 +63,40 @@ def _metric_vs_duration(
     return fig
 
 
-def _sample_note(df: pd.DataFrame) -> str | None:
-    """What a point averages: test episodes per seed (median over points) and the learned systems' seed counts."""
+def sample_counts(df: pd.DataFrame) -> dict[tuple[str, int], tuple[int, int]]:
+    """Per system: (training seeds, test episodes per seed and point -- the median over its points)."""
+    out = {}
+    for key in systems(df):
+        sub = rows_of(df, key)
+        per_seed = sub.groupby(["duration_s", "seed"]).size()
+        out[key] = (int(sub["seed"].nunique()), int(per_seed.median()))
+    return out
+
+
+def _phrase(seeds: int, eps: int) -> str:
+    return f"{seeds} seed{'s' if seeds > 1 else ''} × {eps} test episodes"
+
+
+def sample_note(df: pd.DataFrame) -> str | None:
+    """The legend title: what a point averages, per system -- training seeds × test episodes per seed (median over
+    its points).  One phrase when every system has the same counts; otherwise the largest group by its size and every
+    other system by name, so a 1-seed agent beside 5-seed systems is never described as 5-seed."""
     if len(df) == 0:
         return None
-    per_seed = df.groupby(["algo", "n_elements", "duration_s", "seed"]).size()
-    seeds = df.groupby(["algo", "n_elements"])["seed"].nunique()
-    note = f"{int(per_seed.median())} test episodes per seed and point"
-    many = sorted(set(int(v) for v in seeds if v > 1))
-    return note + (f"; {'/'.join(map(str, many))} training seeds per learned system" if many else "")
+    groups: dict[tuple[int, int], list[tuple[str, int]]] = {}
+    for key, c in sample_counts(df).items():
+        groups.setdefault(c, []).append(key)
+    order = sorted(groups, key=lambda c: (-len(groups[c]), c))
+    if len(order) == 1:
+        return f"{_phrase(*order[0])} per system and point"
+    main, rest = order[0], order[1:]
+    parts = [f"{_phrase(*main)} per point ({len(groups[main])} systems)" if len(groups[main]) > 1
+             else f"{system_style(*groups[main][0]).label}: {_phrase(*main)}"]
+    parts += [f"{', '.join(system_style(*k).label for k in groups[c])}: {_phrase(*c)}" for c in rest]
+    return "; ".join(parts)
+
+
+_sample_note = sample_note
 
 
 def fig7(test_episodes: pd.DataFrame, jammer: Sequence[float] | None = None, spread: Spread = "ci") -> Figure:
@@ -115,18 +141,21 @@ def fig9(
             ax.set_ylim(0, 1.02)
         axes[-1].set_xlabel("Finishing distance to destination (m)")
         ax0 = next((a for a in axes if a.lines), axes[0])
-        fig.legend(*ax0.get_legend_handles_labels(), loc="outside lower center", ncols=2, frameon=False)
+        fig.legend(*ax0.get_legend_handles_labels(), loc="outside lower center", ncols=2, frameon=False,
+                   title=_sample_note(df))
     return fig
 
 
 def fig10(test_episodes: pd.DataFrame, jammer: Sequence[float] | None = None) -> Figure:
     """Fig. 10: mean data rate vs mean finishing distance, one marker per (system, T) for T = 5..40 s, the points
     of a system joined in order of T; T (s) is written next to the points (every point of the first system, the
-    shortest and longest T of the others, to keep the plot readable).  Means over pooled seed-episodes."""
+    shortest and longest T of the others, to keep the plot readable; a label that would cover an earlier one is left
+    out).  Means over pooled seed-episodes."""
     df = nominal_rows(require(test_episodes, "fig10", "test_episodes"), jammer)
     with style():
         fig = new_figure(COLUMN_W, 3.3)
         ax = fig.add_subplot()
+        wanted = []  # (x, y, text, colour, offset), in the order labels are wanted
         for i, key in enumerate(systems(df)):
             s = system_style(*key)
             sub = rows_of(df, key)
@@ -134,12 +163,34 @@ def fig10(test_episodes: pd.DataFrame, jammer: Sequence[float] | None = None) ->
             ax.plot(g["final_distance"], g["mean_rate"], color=s.color, ls=s.linestyle, marker=s.marker, ms=3.5,
                     mfc="none" if s.marker != "x" else s.color, label=s.label)
             label_at = range(len(g)) if i == 0 else sorted({0, len(g) - 1})
-            for j in label_at:
-                ax.annotate(f"{g.index[j]:g}", (g["final_distance"].iloc[j], g["mean_rate"].iloc[j]),
-                            xytext=(2, -7) if i == 0 else (3, 2), textcoords="offset points", fontsize=5.5,
-                            color=s.color)
+            wanted += [(g["final_distance"].iloc[j], g["mean_rate"].iloc[j], f"{g.index[j]:g}", s.color,
+                        (2, -7) if i == 0 else (3, 2)) for j in label_at]
+        for x, y, text, color, offset in _without_overlaps(ax, wanted):
+            ax.annotate(text, (x, y), xytext=offset, textcoords="offset points", fontsize=5.5, color=color)
         ax.set_xlabel("Mean finishing distance to destination (m)")
         ax.set_ylabel("Mean data rate (bit/s/Hz)")
         fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2, frameon=False,
-                   title="point labels: mission duration T (s)")
+                   title=f"point labels: mission duration T (s); {sample_note(df)}")
     return fig
+
+
+_LABEL_BOX = (0.055, 0.035)  # width, height of a 5.5 pt label of up to 2 digits, in axes fractions (3.5 in column)
+
+
+def _without_overlaps(ax: Axes, wanted: list) -> list:
+    """The point labels of Fig. 10 that can be drawn without covering an earlier one (first come, first kept): each
+    label's box, in axes fractions at its offset from its point, is kept only if it overlaps no kept box."""
+    ax.autoscale_view()
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    w, h = _LABEL_BOX
+    inch = 72.0 * ax.figure.get_size_inches()  # points per figure width / height
+    kept, boxes = [], []
+    for x, y, text, color, (dx, dy) in wanted:
+        bx = (x - x0) / (x1 - x0 or 1.0) + dx / inch[0]
+        by = (y - y0) / (y1 - y0 or 1.0) + dy / inch[1]
+        box = (bx, by, bx + w * max(1, len(text)) / 2, by + h)
+        if any(box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3] for b in boxes):
+            continue
+        boxes.append(box)
+        kept.append((x, y, text, color, (dx, dy)))
+    return kept

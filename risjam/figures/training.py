@@ -6,6 +6,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 
 from risjam.figures.data import CI_NOTE_SEEDS, bootstrap_curve_ci, convergence_stats, require, rows_of
 from risjam.figures.style import PAGE_W, SYSTEMS, new_figure, style
@@ -67,6 +68,7 @@ def fig4(train: pd.DataFrame) -> Figure:
             ax.text(0.97, 0.04, _spread_note(peaks, conv), transform=ax.transAxes, ha="right", va="bottom",
                     fontsize=5.8, color="0.15", bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none",
                                                        "alpha": 0.7})
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # episodes are whole: no 1.5 on a short run
             ax.text(0.03, 0.95, f"{n_seeds} seed{'s' if n_seeds > 1 else ''}", transform=ax.transAxes,
                     ha="left", va="top", fontsize=6, color="0.3")
         for ax in axes[-1]:
@@ -79,7 +81,7 @@ def fig4(train: pd.DataFrame) -> Figure:
             Line2D([], [], color="0.35", lw=0.5, alpha=0.6, label="$\\bar r_i$ of each seed"),
             Line2D([], [], marker="*", ms=7, color="gold", mec="k", mew=0.5, ls="none", label="maximum reward"),
             Line2D([], [], marker="|", ms=6, mew=1.0, color="0.3", ls="none",
-                   label="95 % of the rise reached (per seed)"),
+                   label="converged: 95 % of the rise reached (per seed)"),
         ]
         note = CI_NOTE_SEEDS if train["seed"].nunique() > 1 else None
         fig.legend(handles=handles, loc="outside lower center", ncols=5, title=note, frameon=False)
@@ -93,4 +95,62 @@ def _spread_note(peaks: np.ndarray, conv: np.ndarray) -> str:
             return f"{int(x[0])}"
         return f"{np.median(x):.0f} [{int(x.min())}–{int(x.max())}]"
 
-    return f"max-reward ep {spread(peaks)}\n95 %-rise ep {spread(conv)}"
+    return f"max reward at episode {spread(peaks)}\nconverged (95 % of rise) at episode {spread(conv)}"
+
+
+#: the collapse rule's window and level (``collapsed_seeds`` of the claims module), drawn for reference
+_COLLAPSE_WINDOW, _COLLAPSE_LEVEL = 100, 0.5
+
+
+def fig_saturation(train: pd.DataFrame) -> Figure:
+    """Actor saturation over training, from train.csv's ``saturation`` column (not a figure of the paper).
+
+    One panel per system with recorded saturation: each seed's trailing mean over the last 100 episodes of the
+    fraction of action components with |mu(s)| >= 0.99 (thin, system colour), their mean over seeds (thick black),
+    and the collapse rule's level 0.5 (dotted; a seed at or above it over its last 100 episodes is named collapsed by
+    ``collapsed_seeds`` of the claims module).  Raises RisjamError when no row has the column recorded (a
+    train.csv written before it), so that ``risjam plot`` skips the figure with a notice.
+    """
+    from risjam.errors import RisjamError
+    from risjam.figures.data import systems
+    from risjam.figures.style import system_style
+
+    train = require(train, "saturation", "train")
+    if "saturation" not in train.columns or train["saturation"].isna().all():
+        raise RisjamError("saturation: train.csv has no saturation column (written before the diagnostic existed)")
+    train = train[train["saturation"].notna()]
+    keys = systems(train)
+    ncols = min(3, len(keys))
+    nrows = -(-len(keys) // ncols)
+    with style():
+        fig = new_figure(PAGE_W if ncols > 1 else PAGE_W / 2, 1.9 * nrows + 0.5)
+        axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
+        for ax, key in zip(axes, keys):
+            sty = system_style(*key)
+            sub = rows_of(train, key)
+            wide = sub.pivot(index="seed", columns="episode", values="saturation").sort_index(axis=1)
+            episodes = wide.columns.to_numpy()
+            trailing = wide.T.rolling(_COLLAPSE_WINDOW, min_periods=1).mean().T.to_numpy(float)  # (S, E)
+            for row in trailing:
+                ax.plot(episodes, row, color=sty.color, lw=0.7, alpha=0.8)
+            ax.plot(episodes, np.nanmean(trailing, axis=0), color="k", lw=1.3)
+            ax.axhline(_COLLAPSE_LEVEL, color="0.4", lw=0.8, ls=":")
+            ax.set_ylim(-0.03, 1.03)
+            ax.set_title(sty.label)
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+            ax.text(0.03, 0.95, f"{len(wide)} seed{'s' if len(wide) > 1 else ''}", transform=ax.transAxes,
+                    ha="left", va="top", fontsize=6, color="0.3")
+        for ax in axes[len(keys):]:
+            ax.set_visible(False)
+        for ax in axes[:len(keys)]:
+            ax.set_xlabel("Episode")
+        for ax in axes[::ncols]:
+            ax.set_ylabel("Saturated fraction")
+        handles = [
+            Line2D([], [], color="0.45", lw=0.7, label="one seed (colour: system)"),
+            Line2D([], [], color="k", lw=1.3, label="mean over seeds"),
+            Line2D([], [], color="0.4", lw=0.8, ls=":", label="collapse rule: 0.5"),
+        ]
+        fig.legend(handles=handles, loc="outside lower center", ncols=3, frameon=False,
+                   title="trailing 100-episode mean of the fraction of action components with |mu(s)| >= 0.99")
+    return fig

@@ -59,7 +59,7 @@ PhaseSolver = Callable[[dict, np.ndarray], np.ndarray]  # (channels, theta_prev 
 class StepResult:
     """One slot for the whole batch; arrays have leading dimension B."""
 
-    obs: np.ndarray  # (B, 7) float32
+    obs: np.ndarray  # (B, 7) float32; (B, 8) with the clock
     reward: np.ndarray  # (B,)
     rate: np.ndarray  # (B,) bit/s/Hz
     sinr: np.ndarray  # (B,) linear
@@ -73,10 +73,17 @@ class StepResult:
     jammer_position: np.ndarray | None = None  # (B, 3) where the jammer is in this slot
 
 
-def observation(q: np.ndarray, v: np.ndarray, gamma: np.ndarray, sc: Scenario) -> np.ndarray:
-    """s_t = {q_t - q_F, V_t, γ_U^t} scaled to O(1): (q - q_F)/100 m, V/V_max, clip(log10 γ, ±10); float32 (B, 7)."""
+def observation(q: np.ndarray, v: np.ndarray, gamma: np.ndarray, sc: Scenario,
+                remaining: float | None = None) -> np.ndarray:
+    """s_t = {q_t - q_F, V_t, γ_U^t} scaled to O(1): (q - q_F)/100 m, V/V_max, clip(log10 γ, ±10); float32 (B, 7).
+
+    ``remaining`` given (the learner's clock option, not in the paper): a last column (T - t)/T, (B, 8).
+    """
     log_g = np.clip(np.log10(np.maximum(gamma, 1e-300)), -LOG_SINR_CLIP, LOG_SINR_CLIP)
-    return np.concatenate([(q - sc.q_goal) / POS_SCALE_M, v / sc.v_max, log_g[:, None]], axis=1).astype(np.float32)
+    cols = [(q - sc.q_goal) / POS_SCALE_M, v / sc.v_max, log_g[:, None]]
+    if remaining is not None:
+        cols.append(np.full((len(q), 1), remaining))
+    return np.concatenate(cols, axis=1).astype(np.float32)
 
 
 def wrap_phase(theta: np.ndarray) -> np.ndarray:
@@ -87,14 +94,17 @@ def wrap_phase(theta: np.ndarray) -> np.ndarray:
 class BatchSim:
     """Vectorised simulator of B episodes; see the module docstring for the order of events in a slot."""
 
-    def __init__(self, scenario: Scenario, phase_solver: PhaseSolver | None = None):
+    def __init__(self, scenario: Scenario, phase_solver: PhaseSolver | None = None, clock: bool = False):
+        """``clock``: observations carry the remaining mission time (T - t)/T as an 8th entry (1 at reset, 0 after the
+        last slot; the learner's ``clock`` option, not in the paper)."""
         self.sc = scenario
+        self.clock = bool(clock)
         lowest = scenario.q_start - [0.0, 0.0, scenario.start_jitter_m]
         if not mobility.safe(lowest[None, :], scenario.v_start[None, :], scenario)[0]:
             raise RisjamError("scenario key 'q_start': too low to level out above z_min_m from the initial descent")
         self.phase_solver = phase_solver if scenario.ris else None
         self.n = scenario.n_elements if scenario.ris else 0
-        self.obs_dim = OBS_DIM
+        self.obs_dim = OBS_DIM + int(self.clock)
         self.action_dim = 3 if (self.n == 0 or self.phase_solver is not None) else self.n + 3
         self._widths = ch.link_widths(scenario)
         self._per_slot = [k for k in ch.LINKS if self._widths[k] and (k in ("bu", "ju") or scenario.ris_fading == "slot")]
@@ -142,13 +152,17 @@ class BatchSim:
         self._refill()
         self._jammer_track = ch.jammer_track(sc, self._rngs["jammer"], sc.n_steps) if self._moving else None
         channels = ch.channels_from_draws(self.q, sc, self._draw(), self._static, self._jammer_at(0))
-        gamma = ch.sinr(channels, self.theta, sc.p_bs_w, sc.p_jam_w, sc.noise_w)
+        gamma = ch.sinr(channels, self.theta, sc.p_bs_w, sc.p_jam_w, sc.noise_w, sc.evm)
         self.last_channels, self.last_sinr = channels, gamma  # the initial slot (the Gymnasium reset info)
         if self.phase_solver is not None and hasattr(self.phase_solver, "bind"):
             self.phase_solver.bind(self, keys)  # solvers that read the geometry (self.q, jammer_position) or the keys
         if self.phase_solver is not None and hasattr(self.phase_solver, "reset"):
             self.phase_solver.reset(channels)  # stateful solvers (e.g. CSI of the previous slot) start per episode
-        return observation(self.q, self.v, gamma, sc)
+        return observation(self.q, self.v, gamma, sc, self._remaining())
+
+    def _remaining(self) -> float | None:
+        """(T - t)/T = (T_w - t)/T_w after slot t, or None without the clock."""
+        return (self.sc.n_steps - self.t) / self.sc.n_steps if self.clock else None
 
     def _jammer_at(self, t: int) -> np.ndarray | None:
         """(B, 3) jammer positions of slot t of a moving jammer; None for the static one."""
@@ -183,12 +197,12 @@ class BatchSim:
             theta = self.phases_from_action(action)
         theta = ch.quantise_phases(theta, sc.phase_bits)  # the RIS hardware applies its nearest level
         self.theta = theta
-        gamma = ch.sinr(channels, theta, sc.p_bs_w, sc.p_jam_w, sc.noise_w)
+        gamma = ch.sinr(channels, theta, sc.p_bs_w, sc.p_jam_w, sc.noise_w, sc.evm)
         r = ch.rate(gamma)
         d = np.linalg.norm(self.q - sc.q_goal, axis=-1)
         self.last_channels, self.last_sinr = channels, gamma
         return StepResult(
-            obs=observation(self.q, self.v, gamma, sc), reward=r + sc.zeta * (d_prev - d), rate=r, sinr=gamma,
+            obs=observation(self.q, self.v, gamma, sc, self._remaining()), reward=r + sc.zeta * (d_prev - d), rate=r, sinr=gamma,
             distance=d, position=self.q.copy(), velocity=self.v.copy(), acceleration=acc, theta=theta,
             channels=channels, done=self.t >= sc.n_steps, jammer_position=self.jammer_position,
         )

@@ -106,10 +106,40 @@ def ris_incident_links(sc: Scenario, w_br: np.ndarray, w_jr: np.ndarray,
     return st.los_br + st.nlos_br * w_br, st.los_jr + st.nlos_jr * w_jr
 
 
-def ris_uav_link(q: np.ndarray, sc: Scenario) -> np.ndarray:
-    """h_RU^t = sqrt(ρ d_RU^-2) g_RU^t, eqs. (eq.hrut)-(eq.grut), LoS with φ_RU = (q_t - q_R)/d_RU; (B,3) -> (B,N)."""
+def ris_uav_distance(d, sc: Scenario):
+    """The R-U distance the model evaluates for a true distance d: max(d, ``ris_min_distance_m``) (d itself when the
+    bound is 0, the paper).  The one place the bound is applied: :func:`ris_uav_geometry` (h_RU, its mean power) and
+    the planner's surrogate (torch) call it, so it uses only ``.clip``, which numpy arrays and torch tensors share.
+
+    Why: the planar-wavefront (far-field) response of eq. (eq.grut) and the ρ d^-2 path loss need d >~ 2D²/λ (20.5 λ
+    for the 5 x 4 URA, 44.5 λ for 5 x 8); closer, |h_RU| grows without bound and the SINR with it.
+    """
+    bound = sc.ris_min_distance_m
+    return d.clip(min=bound) if bound > 0 else d
+
+
+def ris_uav_geometry(q: np.ndarray, sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """(direction, distance) of the R-U link as the model evaluates it at UAV positions q (B, 3).
+
+    direction (B, 3): q_t - q_R (not unit; only its direction enters φ_RU), distance (B,): :func:`ris_uav_distance`
+    of ||q_t - q_R||.  Inside the bound the link is the one at the point q_R + d_min u on the ray from q_R through
+    the UAV (u = (q_t - q_R)/d_RU): the direction, hence the array response, is the UAV's own and only the path loss
+    is held.  At q_t = q_R itself (u undefined) a bound > 0 takes u = +z (straight up); without a bound the paper's
+    model is singular there, as before.
+    """
     rel = q - sc.q_ris
     d = np.linalg.norm(rel, axis=-1)
+    if sc.ris_min_distance_m > 0:
+        rel = np.where((d == 0)[..., None], np.array([0.0, 0.0, 1.0]), rel)
+    return rel, ris_uav_distance(d, sc)
+
+
+def ris_uav_link(q: np.ndarray, sc: Scenario) -> np.ndarray:
+    """h_RU^t = sqrt(ρ d_RU^-2) g_RU^t, eqs. (eq.hrut)-(eq.grut), LoS with φ_RU = (q_t - q_R)/d_RU; (B,3) -> (B,N).
+
+    d_RU is bounded below by ``ris_min_distance_m`` (:func:`ris_uav_geometry`; 0 = the paper, no bound).
+    """
+    rel, d = ris_uav_geometry(q, sc)
     g = ura_response(*spatial_frequencies(rel, sc.ris_geometry), sc.n_x, sc.n_y, sc.spacing_wavelengths)
     return np.sqrt(sc.rho / d**2)[:, None] * g
 
@@ -164,7 +194,7 @@ def mean_link_power(q: np.ndarray, sc: Scenario, q_jammer: np.ndarray | None = N
     ones = np.ones((b, n))
     out["h_br"] = sc.rho * np.linalg.norm(sc.q_ris - sc.q_bs) ** (-sc.kappa2) * ones
     out["h_jr"] = sc.rho * np.linalg.norm(qj - sc.q_ris, axis=-1)[:, None] ** (-sc.kappa2) * ones
-    out["h_ru"] = sc.rho * np.linalg.norm(q - sc.q_ris, axis=-1)[:, None] ** (-2.0) * ones
+    out["h_ru"] = sc.rho * ris_uav_geometry(q, sc)[1][:, None] ** (-2.0) * ones
     return out
 
 
@@ -209,9 +239,32 @@ def jammer_track(sc: Scenario, gens: list[np.random.Generator], n_steps: int) ->
     return track
 
 
+#: EVM ends: κ on the transmitter and on the receiver, κ_t = κ_r = κ, so the distortion factor is κ_t² + κ_r² = 2κ²
+EVM_ENDS = 2.0
+
+
+def sinr_from_powers(signal, jamming, noise, evm: float = 0.0):
+    """γ = S / (J + σ² + 2κ² (S + J)): eq. (eq.snrsnr) with transceiver distortion noise (κ = ``evm``; 0 = the paper,
+    S / (J + σ²) exactly).  The one SINR formula: :func:`sinr` (simulator), Dinkelbach's objective and the planner's
+    surrogate (torch) use it, so it is plain arithmetic.
+
+    Hardware impairments after Björnson, Hoydis, Kountouris, Debbah, "Massive MIMO systems with non-ideal hardware:
+    energy efficiency, estimation, and capacity limits", IEEE Trans. Inf. Theory 60(11), 2014: transmitter distortion
+    of power κ_t² x the transmit power passes the transmitter's channel (κ_t² S from the BS, κ_t² J from the jammer);
+    receiver distortion has κ_r² x the received signal power (κ_r² (S + J)).  With κ_t = κ_r = κ (the same EVM at
+    both ends, :data:`EVM_ENDS`) the SINR saturates at 1/(2κ²) as S grows: 18.9 dB at κ = 8 % (the 3GPP TS 38.104
+    EVM limit for 64-QAM), 26.1 dB at 3.5 % (256-QAM).  Products of two distortions (κ_t² κ_r²) are dropped, as in
+    the reference.
+    """
+    if evm == 0:
+        return signal / (jamming + noise)
+    return signal / (jamming + noise + EVM_ENDS * evm**2 * (signal + jamming))
+
+
 def sinr(channels: dict[str, np.ndarray], theta: np.ndarray, p_bs_w: float, p_jam_w: float,
-         noise_w: float) -> np.ndarray:
-    """γ_U^t of eq. (eq.snrsnr): P_t|h_BU + h_RU^H Θ h_BR|² / (P_J|h_JU + h_RU^H Θ h_JR|² + σ²).
+         noise_w: float, evm: float = 0.0) -> np.ndarray:
+    """γ_U^t of eq. (eq.snrsnr): P_t|h_BU + h_RU^H Θ h_BR|² / (P_J|h_JU + h_RU^H Θ h_JR|² + σ²), plus the distortion
+    noise of EVM κ = ``evm`` (:func:`sinr_from_powers`; pass the scenario's ``evm``, 0 = the paper).
 
     Computed in float64; numerator and denominator are scaled by 1/σ² first so no term is ~1e-20.
     theta: (..., N) phases (ignored where N = 0).  Returns (...,) linear SINR.
@@ -220,7 +273,7 @@ def sinr(channels: dict[str, np.ndarray], theta: np.ndarray, p_bs_w: float, p_ja
     ru = np.conj(channels["h_ru"]) * v
     sig = channels["h_bu"] + np.sum(ru * channels["h_br"], axis=-1)
     jam = channels["h_ju"] + np.sum(ru * channels["h_jr"], axis=-1)
-    return (p_bs_w / noise_w) * np.abs(sig) ** 2 / ((p_jam_w / noise_w) * np.abs(jam) ** 2 + 1.0)
+    return sinr_from_powers((p_bs_w / noise_w) * np.abs(sig) ** 2, (p_jam_w / noise_w) * np.abs(jam) ** 2, 1.0, evm)
 
 
 def quantise_phases(theta: np.ndarray, bits: int) -> np.ndarray:

@@ -3,6 +3,8 @@
 Action: Box([-1, 1]^(N+3)): the first N entries give the RIS phases θ = π a, the last 3 the accelerations A_max a
 (Baseline 1, ``ris=False``: 3 entries).  Observation: the paper's state {q_t - q_F, V_t, γ_U^t} scaled as in
 :func:`risjam.sim.batch.observation`.  Episodes end by truncation after T_w = T/δ slots (no terminal state).
+``clock=True`` (``gymnasium.make("risjam/RisUav-v0", clock=True)``; the learner's clock option, not in the paper)
+appends the remaining mission time (T - t)/T to the observation, bounds [0, 1]: 1.0 at reset, 0.0 after the last slot.
 ``info`` of every step: position, velocity, acceleration (applied), theta (applied), sinr, rate, distance_to_goal and
 channels (h_bu, h_ju complex scalars; h_br, h_jr, h_ru length-N arrays) of that slot, drawn at ``info["position"]``.
 ``reset`` gives the same keys for the initial slot: the initial state, zero acceleration, θ = 0 and that slot's
@@ -26,14 +28,17 @@ ENV_ID = "risjam/RisUav-v0"
 class RisUavEnv(gym.Env):
     metadata = {"render_modes": []}
 
-    def __init__(self, scenario: Scenario | None = None, **overrides: Any):
+    def __init__(self, scenario: Scenario | None = None, clock: bool = False, **overrides: Any):
         self.scenario = scenario.replace(**overrides) if scenario is not None else load_scenario(overrides)
-        self.sim = BatchSim(self.scenario)
+        self.sim = BatchSim(self.scenario, clock=clock)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self.sim.action_dim,), dtype=np.float32)
         sc = self.scenario
         reach = (np.linalg.norm(sc.q_start - sc.q_goal) + np.sqrt(3) * sc.start_jitter_m + sc.v_max * sc.horizon_s)
         high = np.array([reach / POS_SCALE_M] * 3 + [1.0] * 3 + [LOG_SINR_CLIP], dtype=np.float32)
-        self.observation_space = gym.spaces.Box(-high, high, (OBS_DIM,), dtype=np.float32)  # reachable bounds
+        low = -high
+        if clock:  # remaining time (T - t)/T in [0, 1]
+            high, low = np.append(high, np.float32(1.0)), np.append(low, np.float32(0.0))
+        self.observation_space = gym.spaces.Box(low, high, (OBS_DIM + int(clock),), dtype=np.float32)  # reachable
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Episode key = ``seed`` when given (so ``reset(seed=k)`` == ``BatchSim.reset([k])``), else drawn from np_random."""
