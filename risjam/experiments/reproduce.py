@@ -427,7 +427,8 @@ def reproduce_all(profile: Profile, out: str | Path, executor: str = "local", ad
     write_claims(out, report=report if has_section else None)  # verdict CSVs, claims.md: from the CSVs
     table = summary(out)
     echo(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
-    echo(f"reproduce-all finished in {time.monotonic() - start:.1f} s")
+    echo(f"reproduce-all finished in {time.monotonic() - start:.1f} s: figures in {out / 'figures'}, verdicts in "
+         f"{out / 'claims.md'}; next: risjam compare --run YOUR_RUN --results {out}")
     if failed:
         raise RisjamError("failed: " + "; ".join(f"{k}: {v}" for k, v in failed.items()))
     return table
