@@ -23,7 +23,6 @@ Regenerate the golden smoke CSV (only on purpose, after an intended change of th
 from __future__ import annotations
 
 import contextlib
-import io
 import json
 import math
 import signal
@@ -158,7 +157,6 @@ def run_episode(agent: TD3Ensemble, sim, episode: int, n_steps: int, warmup_step
     q_ris = getattr(getattr(sim, "sc", None), "q_ris", None)  # None: a toy or wrapped sim without a scenario
     closest_ris = np.full(S, np.inf if q_ris is not None else np.nan)
     saturated = torch.zeros(S, dtype=torch.float64)  # saturated (slot, component) pairs of mu(s)
-    terminal = agent.cfg.terminal
     target = noise.get("target")
     for t in range(n_steps):
         mu = agent.act(obs.unsqueeze(1))[:, 0]  # noise-free mu(s), in warm-up too (the saturation diagnostic)
@@ -174,10 +172,7 @@ def run_episode(agent: TD3Ensemble, sim, episode: int, n_steps: int, warmup_step
         if not np.isfinite(res.reward).all():
             _raise_nonfinite("reward", episode, agent.seeds, np.isfinite(res.reward))
         next_obs = torch.from_numpy(np.ascontiguousarray(res.obs, dtype=np.float32))
-        if terminal:
-            agent.replay.add(obs, action, torch.from_numpy(res.reward), next_obs, done=res.done)
-        else:
-            agent.replay.add(obs, action, torch.from_numpy(res.reward), next_obs)
+        agent.replay.add(obs, action, torch.from_numpy(res.reward), next_obs, done=res.done)  # stored only if terminal
         state.global_step += 1
         if state.global_step > warmup_steps:
             agent.update(noise["sample"][t], None if target is None else target[t])
