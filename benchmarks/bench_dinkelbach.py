@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from risjam.baselines.dinkelbach import dinkelbach, optimal_phases, sinr
+from risjam.systems.dinkelbach import dinkelbach, optimal_phases, sinr
 
 RHO, P, NOISE = 1e-3, 1.0, 10 ** (-16.9 - 3)
 

@@ -16,7 +16,7 @@ import time
 import numpy as np
 import torch
 
-from risjam.baselines import planner as P
+from risjam.systems import planner as P
 from risjam.scenario import load_scenario, scenario_for_test
 
 

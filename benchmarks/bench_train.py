@@ -47,9 +47,9 @@ def _worker(kind: str, steps: int, warmup: int, n: int) -> dict:
     total = stop
 
     if kind == "ours" or kind.startswith("ours-ens"):
-        torch.set_flush_denormal(not os.environ.get("RISJAM_BENCH_DENORMALS"))  # as risjam.experiments.train does
-        from risjam.agents.td3 import TD3Config, TD3Ensemble
-        from risjam.experiments.train import LoopState, run_episode
+        torch.set_flush_denormal(not os.environ.get("RISJAM_BENCH_DENORMALS"))  # as risjam.systems.training does
+        from risjam.systems.td3 import TD3Config, TD3Ensemble
+        from risjam.systems.training import LoopState, run_episode
         from risjam.sim.batch import BatchSim
 
         seeds = tuple(range(int(kind.removeprefix("ours-ens")) if kind != "ours" else 1))
@@ -74,7 +74,7 @@ def _worker(kind: str, steps: int, warmup: int, n: int) -> dict:
     env = gym.make(ENV_ID, N=n)
 
     if kind == "ours-gym":
-        from risjam.agents.td3 import TD3Config, TD3Ensemble
+        from risjam.systems.td3 import TD3Config, TD3Ensemble
 
         cfg = TD3Config()
         agent = TD3Ensemble(env.observation_space.shape[0], env.action_space.shape[0], cfg, (0,))

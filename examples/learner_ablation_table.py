@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from risjam.schema import TEST_EPISODES, read_table
+from risjam.storage.schema import TEST_EPISODES, read_table
 
 POINTS = [("default", "paper"), ("clock=true", "+clock"), ("clock=true,terminal=true", "+clock+terminal")]
 

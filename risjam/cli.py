@@ -11,9 +11,9 @@ from typing import Annotated, Callable, List, Optional, Sequence, TypeVar
 
 import typer
 
-from risjam.atomic import ensure_writable_dir
+from risjam.storage.atomic import ensure_writable_dir
 from risjam.errors import RisjamError, did_you_mean
-from risjam.experiments.profiles import DEFAULT_PROFILE
+from risjam.profiles import DEFAULT_PROFILE
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="RIS-assisted anti-jamming UAV path planning with DDPG/TD3: train, test, baselines, figures.")
@@ -163,7 +163,7 @@ def _scenario(sets: Optional[List[str]], n: Optional[int], scenario_file: Option
 
 
 def _profile(name: str, episodes: Optional[int], seeds: Optional[str]):
-    from risjam.experiments.profiles import get_profile
+    from risjam.profiles import get_profile
 
     profile = get_profile(name)
     _positive_count(episodes, "--episodes", "episodes")
@@ -211,12 +211,12 @@ def scenario_show(
 
 def _train(ctx: typer.Context, algo: str, n: int, profile: str, episodes, seeds, out: Path, set_, hp, resume: bool,
            scenario_file, label: Optional[str] = None) -> None:
-    from risjam.experiments.train import TrainingInterrupted, stop_on_signals, train
+    from risjam.systems.training import TrainingInterrupted, stop_on_signals, train
 
     sc, prof, hps = _scenario(set_, n, scenario_file), _profile(profile, episodes, seeds), _kv(hp, "--hp")
     run_name = None
     if label is not None:
-        from risjam.experiments.byo import check_label
+        from risjam.protocol.byo import check_label
 
         check_label(label)
         run_name = f"{label}-N{0 if algo == 'baseline1' or not sc.ris else sc.n_elements}"
@@ -294,8 +294,8 @@ def baseline_cmd(
     if kind == "planner":
         if label is not None:
             raise RisjamError("--label is not supported for the planner (Baseline 3)")
-        from risjam.baselines.planner import planner_config
-        from risjam.experiments.systems_run import planner_run
+        from risjam.systems.planner import planner_config
+        from risjam.protocol.evaluate import planner_run
 
         _positive_count(episodes, "--episodes", "test episodes")
         prof, sc = _profile(profile, None, None), _scenario(set_, n, scenario_file)
@@ -348,7 +348,7 @@ def test_cmd(
 
     With --policy or --sb3, your own agent flies the same test episodes into a new run directory that plot --run,
     compare and gathering read like any other."""
-    from risjam.experiments.evaluate import evaluate, summary_text
+    from risjam.protocol.evaluate import summary_text
 
     jammers = []
     for j in jammer or []:
@@ -368,8 +368,8 @@ def test_cmd(
         raise RisjamError("test needs --run DIR (a trained run), --policy module:attr or --sb3 MODEL.zip")
     if out is not None or run.is_dir():  # the default RUN/test only inside an existing run dir
         ensure_writable_dir(out or run)
-    from risjam.experiments.evaluate import run_test
-    from risjam.schema import table_file
+    from risjam.protocol.evaluate import run_test
+    from risjam.storage.schema import table_file
 
     test_dir, done = run_test(run, durations_s, episodes, jammers or None, trajectories, out, replace=replace)
     if done == "kept":
@@ -383,9 +383,9 @@ def test_cmd(
 def _test_own_policy(policy: Optional[str], sb3: Optional[Path], sb3_algo: Optional[str], run: Optional[Path], n: int,
                      set_, label: Optional[str], learned: bool, out: Optional[Path], durations_s: list[float],
                      episodes: int, jammers: list, trajectories: int) -> None:
-    """``risjam test --policy`` / ``--sb3``: :func:`risjam.experiments.byo.evaluate` into a new run directory."""
-    from risjam.experiments.byo import evaluate as byo_evaluate, import_policy, load_sb3
-    from risjam.experiments.evaluate import summary_text
+    """``risjam test --policy`` / ``--sb3``: :func:`risjam.protocol.byo.evaluate` into a new run directory."""
+    from risjam.protocol.byo import evaluate as byo_evaluate, import_policy, load_sb3
+    from risjam.protocol.evaluate import summary_text
 
     if policy is not None and sb3 is not None:
         raise RisjamError("give either --policy or --sb3, not both")
@@ -420,7 +420,7 @@ def compare_cmd(
 ) -> None:
     """Your runs against every committed system, per T: A - B, its 95 % CI over seeds then episodes, P(A better),
     and the REPORT's verdict (Better / Worse / Inconclusive); prints it and writes compare.csv and compare.md."""
-    from risjam.experiments.compare import DIRECTIONS, run_compare
+    from risjam.stats.compare import DIRECTIONS, run_compare
 
     metrics = _values(metric, "--metric", functools.partial(_one_of, tuple(DIRECTIONS)),
                       f"one of {', '.join(DIRECTIONS)}")
@@ -446,7 +446,7 @@ def plot_cmd(
 
     A figure whose inputs are missing (e.g. Fig 4 without train.csv) is skipped with a one-line notice; files whose
     bytes would not change are left alone."""
-    from risjam.experiments.plot import default_out, plot
+    from risjam.orchestration.plot import default_out, plot
 
     sources = ([results] if results is not None else []) + list(run or [])
     sources = sources or [Path("results")]
@@ -492,7 +492,7 @@ def reproduce_all_cmd(
 
     A run made with another profile than --profile is an error; an existing test of a run is never replaced (a
     test with other settings goes into its own test-<settings>/ directory)."""
-    from risjam.experiments.reproduce import BEYOND, SYSTEMS, reproduce_all, system_by_name
+    from risjam.orchestration.reproduce import BEYOND, SYSTEMS, reproduce_all, system_by_name
 
     chosen = SYSTEMS
     if systems:
@@ -531,7 +531,7 @@ def sweep_cmd(
     hp: HpOpt = None,
 ) -> None:
     """Grid sweep over scenario keys / hyperparameters x systems x seeds; resumable; writes OUT/sweep.csv."""
-    from risjam.experiments.sweep import parse_axes, parse_points, parse_systems, run_sweep_grid
+    from risjam.orchestration.sweep import parse_axes, parse_points, parse_systems, run_sweep_grid
 
     chosen = parse_systems(systems)
     axes_grid, axes_vary = parse_axes(grid, "--grid"), parse_axes(vary, "--vary")
@@ -569,7 +569,7 @@ DurationOpt = Annotated[float, typer.Option("--duration", help="Mission duration
 
 def _beyond(name: str, results: Path, runs: Optional[List[Path]], out: Optional[Path], episodes: int,
             duration: float, **kw) -> None:
-    from risjam.experiments.beyond import EXPERIMENTS, default_out
+    from risjam.protocol.beyond import EXPERIMENTS, default_out
 
     _positive_count(episodes, "--episodes", "test episodes")
     if not duration > 0:
@@ -688,7 +688,7 @@ def results_compact_cmd(
     once they equal what is gathered from its runs/ (listed in gathered.json)."""
     import time
 
-    from risjam.experiments.gather import compact
+    from risjam.storage.gather import compact
 
     start = time.monotonic()
     done = compact(directory, echo=typer.echo)

@@ -7,7 +7,7 @@ import random
 import time
 from pathlib import Path
 
-from risjam.atomic import atomic_write_text
+from risjam.storage.atomic import atomic_write_text
 
 
 def _count(log: str) -> int:

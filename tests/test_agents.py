@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from risjam.agents.replay import StackedReplay
-from risjam.agents.td3 import (DDPGConfig, FlatAdam, StackedMLP, TD3Config, TD3Ensemble, config_for, mlp_backward,
+from risjam.systems.replay import StackedReplay
+from risjam.systems.td3 import (DDPGConfig, FlatAdam, StackedMLP, TD3Config, TD3Ensemble, config_for, mlp_backward,
                                mlp_forward)
 from risjam.errors import RisjamError
 
@@ -230,7 +230,7 @@ def test_update_matches_autograd_reference(algo):
 
 
 def test_ensemble_equals_independent_single_seed_runs():
-    from risjam.experiments.train import LoopState, run_episode
+    from risjam.systems.training import LoopState, run_episode
     from risjam.scenario import load_scenario
     from risjam.sim.batch import BatchSim
 

@@ -14,13 +14,13 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from risjam.baselines.dinkelbach import optimal_phases
-from risjam.baselines.systems import dinkelbach_solver
+from risjam.systems.dinkelbach import optimal_phases
+from risjam.systems.dinkelbach import dinkelbach_solver
 from risjam.cli import app
 from risjam.errors import RisjamError
-from risjam.experiments import beyond
+from risjam.protocol import beyond
 from risjam.scenario import LEGACY_VALUES, load_scenario, scenario_from_record
-from risjam.schema import BEYOND_TABLES, TEST_EPISODES, read_table, write_table
+from risjam.storage.schema import BEYOND_TABLES, TEST_EPISODES, read_table, write_table
 from risjam.sim import channels as ch
 from risjam.sim.batch import BatchSim, cscg, episode_streams, wrap_phase
 
@@ -302,10 +302,10 @@ def test_jammer_keys_are_validated():
 def tiny(tmp_path_factory) -> Path:
     """A results directory with tiny td3 / baseline2 / baseline1 runs (N = 4, 20 slots) and the co-phased straight
     reference, and their test_episodes at T = 30 s."""
-    from risjam.experiments.systems_run import reference_run
-    from risjam.experiments.evaluate import evaluate
-    from risjam.experiments.profiles import get_profile
-    from risjam.experiments.train import train
+    from risjam.systems.untrained import reference_run
+    from risjam.protocol.evaluate import evaluate
+    from risjam.profiles import get_profile
+    from risjam.systems.training import train
 
     root = tmp_path_factory.mktemp("beyond")
     sc = load_scenario(n_x=2, n_y=2, horizon_s=2.0)
@@ -323,7 +323,7 @@ def _key(df):
 
 
 def test_experiments_end_to_end(tiny, tmp_path):
-    from risjam.experiments.plot import render
+    from risjam.orchestration.plot import render
 
     out = tmp_path / "res"
     out.mkdir()
@@ -371,9 +371,9 @@ def test_render_all_draws_the_beyond_figures_only_where_their_table_exists(tiny,
     render_mod = sys.modules["risjam.figures.render"]
     monkeypatch.setattr(render_mod, "FIGURES", {f: render_mod.FIGURES[f] for f in ("13", "14")})
     beyond.run_phase_bits(tiny, tmp_path, bits=(0,), episodes=2)
-    assert sorted(p.name for p in __import__("risjam.experiments.plot", fromlist=["render"]).render(tmp_path, tmp_path / "f", "all")) == ["fig13.pdf", "fig13.png"]
+    assert sorted(p.name for p in __import__("risjam.orchestration.plot", fromlist=["render"]).render(tmp_path, tmp_path / "f", "all")) == ["fig13.pdf", "fig13.png"]
     with pytest.raises(RisjamError, match="fig14.*beyond_jammer_motion"):
-        __import__("risjam.experiments.plot", fromlist=["render"]).render(tmp_path, tmp_path / "g", "14")  # asked for by id, a missing table is an error
+        __import__("risjam.orchestration.plot", fromlist=["render"]).render(tmp_path, tmp_path / "g", "14")  # asked for by id, a missing table is an error
 
 
 def test_crossover_helper():

@@ -13,8 +13,8 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from risjam.baselines import dinkelbach as dk
-from risjam.baselines import planner as P
+from risjam.systems import dinkelbach as dk
+from risjam.systems import planner as P
 from risjam.cli import app
 from risjam.errors import RisjamError
 from risjam.scenario import load_scenario
@@ -277,8 +277,8 @@ def test_ris_proximity_against_a_naive_loop(tmp_path):
     of every system, the robustness rows counted, the wrong distance."""
     import pandas as pd
 
-    from risjam.experiments.findings import PROXIMITY_RADII_M, ris_proximity
-    from risjam.schema import RIS_PROXIMITY, TEST_STEPS, read_table, write_table
+    from risjam.stats.findings import PROXIMITY_RADII_M, ris_proximity
+    from risjam.storage.schema import RIS_PROXIMITY, TEST_STEPS, read_table, write_table
 
     rng = np.random.default_rng(9)
     q_ris = np.array([50.0, 50.0, 30.0])

@@ -14,8 +14,8 @@ from typer.testing import CliRunner
 import risjam
 from risjam.cli import app
 from risjam.errors import RisjamError
-from risjam.experiments.byo import check_label
-from risjam.schema import TEST_EPISODES, read_table
+from risjam.protocol.byo import check_label
+from risjam.storage.schema import TEST_EPISODES, read_table
 from risjam.scenario import load_scenario, scenario_for_test
 
 runner = CliRunner()
@@ -147,8 +147,8 @@ def test_cli_policy_module_attr_and_factory(tmp_path: Path, monkeypatch):
 def test_end_to_end_evaluate_plot_compare(tmp_path: Path):
     """evaluate -> run dir -> plot --run (Fig 7, legend naming the system's seeds x episodes) -> compare against a
     tiny results directory of runs built here."""
-    from risjam.experiments.evaluate import evaluate as protocol
-    from risjam.experiments.systems_run import reference_run
+    from risjam.protocol.evaluate import evaluate as protocol
+    from risjam.systems.untrained import reference_run
 
     sc = load_scenario({"N": N})
     ref = reference_run("straight-cophase", sc, tmp_path / "results" / "runs")

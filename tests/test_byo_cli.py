@@ -21,7 +21,7 @@ def test_version():
 
 @pytest.mark.parametrize("item", ["zeta=1,,3", "zeta=1,3,", "zeta=,1"])
 def test_sweep_grid_with_an_empty_item_is_an_error(item):
-    from risjam.experiments.sweep import parse_axes
+    from risjam.orchestration.sweep import parse_axes
 
     with pytest.raises(RisjamError, match="empty item"):
         parse_axes([item], "--grid")
@@ -51,7 +51,7 @@ def test_beyond_never_writes_into_a_committed_reproduction_by_default(tmp_path: 
     r = runner.invoke(app, ["beyond", "phase-bits", "--results", str(res), "--episodes", "2"])
     assert r.exit_code == 2 and "--out" in r.output, r.output
     assert sorted(p.name for p in res.iterdir()) == ["REPORT.md"]
-    from risjam.experiments.beyond import default_out
+    from risjam.protocol.beyond import default_out
 
     assert default_out(res, res) == res and default_out(tmp_path, None) == tmp_path
 

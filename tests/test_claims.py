@@ -6,7 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from risjam.experiments.claims import measure, to_markdown
+from risjam.stats.measures import measure
+from risjam.stats.report import to_markdown
 from test_figures import make_results
 
 
@@ -68,7 +69,7 @@ def test_seed_spread_is_mean_and_sd_over_per_seed_values(results):
     assert g.loc["sd", "mean_rate"] == pytest.approx(per_seed.std(ddof=1))
     single = pd.read_csv(results / "train.csv")
     single = single[single.seed == 0]
-    from risjam.experiments.claims import seed_spread
+    from risjam.stats.measures import seed_spread
     assert seed_spread(single, nominal).empty  # one seed: no spread to report
 
 
@@ -77,14 +78,17 @@ def test_seed_spread_is_mean_and_sd_over_per_seed_values(results):
 # ---------------------------------------------------------------------------------------------------------------------
 from scipy import stats as sps  # noqa: E402
 
-from risjam.experiments import claims as cl  # noqa: E402
-from risjam.schema import (CLAIMS, CONVERGENCE, GOAL_REACH, LANDMARKS, OPTIMALITY_GAP, TEST_EPISODES,  # noqa: E402
+from risjam.stats import claims as cl  # noqa: E402
+from risjam.stats import measures as ms
+from risjam.stats import report as rp
+from risjam.stats import statistics as sts
+from risjam.storage.schema import (CLAIMS, CONVERGENCE, GOAL_REACH, LANDMARKS, OPTIMALITY_GAP, TEST_EPISODES,  # noqa: E402
                            read_table, write_table)
 
 
 def _term(name, values, learned=True, weight=1.0, n_boot=2000):
     v = np.asarray(values, float)
-    return cl.Term(name, weight, v, np.broadcast_to(v, (n_boot, v.size)), learned)
+    return sts.Term(name, weight, v, np.broadcast_to(v, (n_boot, v.size)), learned)
 
 
 def test_probability_of_improvement_is_pair_counting():
@@ -93,11 +97,11 @@ def test_probability_of_improvement_is_pair_counting():
     for x in a:
         for y in b:
             count += 1.0 if x > y else 0.5 if x == y else 0.0
-    assert cl.prob_improvement(a, b) == pytest.approx(count / (len(a) * len(b)))
+    assert sts.prob_improvement(a, b) == pytest.approx(count / (len(a) * len(b)))
     # the contrast version with two terms and direction +-1
-    p = cl._p_contrast([_term("a", a), _term("b", b, weight=-1.0)], +1)
+    p = sts.p_contrast([_term("a", a), _term("b", b, weight=-1.0)], +1)
     assert p == pytest.approx(count / 12)
-    assert cl._p_contrast([_term("a", a), _term("b", b, weight=-1.0)], -1) == pytest.approx(1 - count / 12)
+    assert sts.p_contrast([_term("a", a), _term("b", b, weight=-1.0)], -1) == pytest.approx(1 - count / 12)
     # four-term contrast: explicit enumeration of one seed per system
     w, x, y, z = [3.0, 1.0], [0.0, 2.0, 1.0], [1.0], [0.5, 0.0]
     tot = 0.0
@@ -108,22 +112,22 @@ def test_probability_of_improvement_is_pair_counting():
                     d = (i - j) - (k - m)
                     tot += 1.0 if d > 0 else 0.5 if d == 0 else 0.0
     terms = [_term("w", w), _term("x", x, weight=-1.0), _term("y", y, weight=-1.0), _term("z", z)]
-    assert cl._p_contrast(terms, +1) == pytest.approx(tot / 12)
+    assert sts.p_contrast(terms, +1) == pytest.approx(tot / 12)
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
     x = np.array([10.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, -40.0])
-    assert cl.iqm(x) == pytest.approx(np.mean(np.sort(x)[2:6]))
-    assert cl.iqm([1.0, 2.0, 9.0]) == pytest.approx(4.0)  # three seeds: nothing trimmed, IQM = mean
+    assert sts.iqm(x) == pytest.approx(np.mean(np.sort(x)[2:6]))
+    assert sts.iqm([1.0, 2.0, 9.0]) == pytest.approx(4.0)  # three seeds: nothing trimmed, IQM = mean
     for n in range(1, 12):
         v = np.random.default_rng(n).normal(size=n)
-        assert cl.iqm(v) == pytest.approx(sps.trim_mean(v, 0.25))
+        assert sts.iqm(v) == pytest.approx(sps.trim_mean(v, 0.25))
 
 
 def test_bootstrap_matches_scipy_percentile_one_stage():
     rng = np.random.default_rng(11)
     a, b = rng.normal(1.0, 1.0, 12), rng.normal(0.0, 2.0, 9)
-    got = cl.contrast_stats([_term("a", a, n_boot=20000)], [_term("b", b, n_boot=20000)], +1, "scipy")
+    got = sts.contrast_stats([_term("a", a, n_boot=20000)], [_term("b", b, n_boot=20000)], +1, "scipy")
     ref = sps.bootstrap((a, b), lambda x, y, axis=-1: x.mean(axis) - y.mean(axis), n_resamples=20000,
                         method="percentile", random_state=np.random.default_rng(0)).confidence_interval
     assert got["diff"] == pytest.approx(a.mean() - b.mean())
@@ -137,18 +141,18 @@ def test_bootstrap_ci_coverage_on_a_known_difference():
     hits = 0
     for r in range(200):
         a, b = rng.normal(1.0, 1.0, 10), rng.normal(0.0, 1.0, 10)
-        st = cl.contrast_stats([_term("a", a, n_boot=500)], [_term("b", b, n_boot=500)], +1, f"cov{r}")
+        st = sts.contrast_stats([_term("a", a, n_boot=500)], [_term("b", b, n_boot=500)], +1, f"cov{r}")
         hits += st["ci_lo"] <= 1.0 <= st["ci_hi"]
     assert 0.88 <= hits / 200 <= 0.99
 
 
 def test_single_learned_seed_is_unbounded_and_references_are_constants():
-    st = cl.contrast_stats([_term("a", [2.0])], [_term("b", [0.0, 0.1, 0.2])], +1, "one")
+    st = sts.contrast_stats([_term("a", [2.0])], [_term("b", [0.0, 0.1, 0.2])], +1, "one")
     assert st["ci_lo"] == -np.inf and st["ci_hi"] == np.inf and st["p_improve"] == 1.0
-    assert cl.verdict(st["ci_lo"], st["ci_hi"], +1) == "Inconclusive"
-    ref = cl.contrast_stats([_term("a", [0.0, 0.1, 0.2])], [_term("ref", [0.5], learned=False)], +1, "ref")
+    assert sts.verdict(st["ci_lo"], st["ci_hi"], +1) == "Inconclusive"
+    ref = sts.contrast_stats([_term("a", [0.0, 0.1, 0.2])], [_term("ref", [0.5], learned=False)], +1, "ref")
     assert ref["ci_hi"] < 0  # the non-learned system is a constant; only the learned seeds vary
-    assert cl.verdict(ref["ci_lo"], ref["ci_hi"], +1) == "Contradicted"
+    assert sts.verdict(ref["ci_lo"], ref["ci_hi"], +1) == "Contradicted"
 
 
 @pytest.mark.parametrize("lo, hi, direction, want", [
@@ -157,7 +161,7 @@ def test_single_learned_seed_is_unbounded_and_references_are_constants():
     (-np.inf, np.inf, +1, "Inconclusive"), (-np.inf, -1.0, -1, "Inconclusive"),
 ])
 def test_verdict_rule(lo, hi, direction, want):
-    assert cl.verdict(lo, hi, direction) == want
+    assert sts.verdict(lo, hi, direction) == want
     assert "excludes 0 in the paper's direction" in cl.VERDICT_RULE
 
 
@@ -211,22 +215,22 @@ def test_verdicts_on_constructed_results(tmp_path):
     assert set(ref.system_b) == {"straight-cophase N=20"}
     assert set(ref.verdict) <= {"Better", "Worse", "Inconclusive"}
     assert ref.set_index("claim_id").loc["vs-cophase-td3N20-mean_rate-30", "verdict"] == "Better"
-    md = cl.claims_markdown(out)
+    md = rp.claims_markdown(out)
     assert cl.VERDICT_RULE in md and "unbounded (1 seed)" in md and "Not evaluated" in md
 
 
 def test_episode_stage_is_paired_across_systems(tmp_path):
     """Two non-learned systems flying the same episodes with a constant offset: paired resampling gives a zero-width
     CI of the difference (independent resampling would not)."""
-    scores = cl.system_scores(pd.concat([
+    scores = ms.system_scores(pd.concat([
         pd.DataFrame({"algo": algo, "n_elements": 20, "seed": 0, "duration_s": 30.0, "jammer_x": -25.0,
                       "jammer_y": -25.0, "episode": np.arange(50),
                       "mean_rate": np.random.default_rng(1).normal(0, 1, 50) + off, "sum_rate": 0.0,
                       "final_distance": 1.0, "reached": 1})
         for algo, off in (("straight", 0.0), ("straight-cophase", 0.3))]), n_boot=500)
-    a = cl.test_term(scores["straight-cophase N=20"], "mean_rate", 30.0, [30.0])
-    b = cl.test_term(scores["straight N=20"], "mean_rate", 30.0, [30.0])
-    st = cl.contrast_stats([a], [b], +1, "paired")
+    a = ms.test_term(scores["straight-cophase N=20"], "mean_rate", 30.0, [30.0])
+    b = ms.test_term(scores["straight N=20"], "mean_rate", 30.0, [30.0])
+    st = sts.contrast_stats([a], [b], +1, "paired")
     assert st["ci_lo"] == pytest.approx(0.3) and st["ci_hi"] == pytest.approx(0.3)
     assert np.std(a.replicates) > 0.05  # each system alone does vary over the resampled episodes
 
@@ -241,7 +245,7 @@ def test_goal_reach_and_convergence_tables(results, tmp_path):
         row = reach.loc[f"{algo} N={n}"]
         assert row.reached == pytest.approx(per_seed.mean()) and row.seeds == 2
         assert row.seed_min == pytest.approx(per_seed.min()) and 0 <= row.ci_lo <= row.reached <= row.ci_hi <= 1
-    from risjam.figures.data import convergence_stats
+    from risjam.stats.statistics import convergence_stats
 
     conv = out["convergence"]
     train = pd.read_csv(results / "train.csv")
@@ -252,17 +256,17 @@ def test_goal_reach_and_convergence_tables(results, tmp_path):
 
 
 def test_write_and_command_line(results, tmp_path, capsys):
-    paths = cl.write(results, tmp_path / "a", n_boot=300)
+    paths = rp.write(results, tmp_path / "a", n_boot=300)
     read_table(paths["claims"], CLAIMS)
     read_table(paths["goal_reach"], GOAL_REACH)
     read_table(paths["convergence"], CONVERGENCE)
-    cl.main(["--results", str(results), "--out", str(tmp_path / "b")])
+    rp.main(["--results", str(results), "--out", str(tmp_path / "b")])
     printed = capsys.readouterr().out
     assert "Verdict rule" in printed and (tmp_path / "b" / "claims.md").read_text() in printed
     a = pd.read_csv(tmp_path / "b" / "claims.csv")
     assert len(a) == len(pd.read_csv(paths["claims"]))
     with pytest.raises(SystemExit):
-        cl.main(["--results", str(tmp_path / "nowhere")])
+        rp.main(["--results", str(tmp_path / "nowhere")])
 
 
 def test_optimality_gap_is_the_ratio_to_the_planner(tmp_path):
@@ -279,7 +283,7 @@ def test_optimality_gap_is_the_ratio_to_the_planner(tmp_path):
             rows.append((algo, n, seed, 30.0, -25.0, -25.0, True, e, r, r * 300, 5.0 if seed else 50.0,
                          int(seed > 0)))
     df = pd.DataFrame(rows, columns=list(TEST_EPISODES.columns))
-    gap = cl.optimality_gap(cl.system_scores(df, n_boot=1000)).set_index("system")
+    gap = ms.optimality_gap(ms.system_scores(df, n_boot=1000)).set_index("system")
     assert "baseline3 N=20" not in gap.index
     assert gap.loc["straight-cophase N=20", "fraction"] == pytest.approx(0.5)
     assert gap.loc["straight-cophase N=20", ["ci_lo", "ci_hi"]].tolist() == pytest.approx([0.5, 0.5])
@@ -291,8 +295,8 @@ def test_optimality_gap_is_the_ratio_to_the_planner(tmp_path):
     assert 0.2 < row.ci_lo < want < row.ci_hi < 0.4
     assert row.reached == pytest.approx(td3.reached.mean())
     assert np.isinf(gap.loc["td3 N=40", "ci_lo"]) and gap.loc["td3 N=40", "fraction"] == pytest.approx(0.3)
-    assert cl.optimality_gap(cl.system_scores(df[df.algo != "baseline3"], n_boot=100)).empty
-    md = cl.claims_markdown({"claims": pd.DataFrame(columns=cl.CLAIM_COLUMNS), "goal_reach": pd.DataFrame(),
+    assert ms.optimality_gap(ms.system_scores(df[df.algo != "baseline3"], n_boot=100)).empty
+    md = rp.claims_markdown({"claims": pd.DataFrame(columns=cl.CLAIM_COLUMNS), "goal_reach": pd.DataFrame(),
                              "optimality_gap": gap.reset_index(), "convergence": pd.DataFrame()})
     assert "Optimality gap" in md and "| td3 N=20 | 5 |" in md
     read_table(write_table(gap.reset_index(), tmp_path / "gap.csv", OPTIMALITY_GAP), OPTIMALITY_GAP)
@@ -303,24 +307,24 @@ def test_report_splice_replaces_only_the_generated_section(results, tmp_path, ca
 
     report = tmp_path / "REPORT.md"
     hand = "# Report\n\nprose before\n\n"
-    report.write_text(hand + cl.REPORT_BEGIN + "\nstale table\n" + cl.REPORT_END + "\n\nprose after\n")
-    block = cl.report_block(results, n_boot=200)
+    report.write_text(hand + rp.REPORT_BEGIN + "\nstale table\n" + rp.REPORT_END + "\n\nprose after\n")
+    block = rp.report_block(results, n_boot=200)
     assert cl.VERDICT_RULE in block and "### per_duration" in block
-    cl.splice_report(report, block)
+    rp.splice_report(report, block)
     text = report.read_text()
-    assert text.startswith(hand + cl.REPORT_BEGIN) and text.endswith(cl.REPORT_END + "\n\nprose after\n")
-    assert "stale" not in text and cl.generated_section(report) == block.strip("\n")
-    cl.splice_report(report, block)
+    assert text.startswith(hand + rp.REPORT_BEGIN) and text.endswith(rp.REPORT_END + "\n\nprose after\n")
+    assert "stale" not in text and rp.generated_section(report) == block.strip("\n")
+    rp.splice_report(report, block)
     assert report.read_text() == text  # idempotent
     bare = tmp_path / "bare.md"
     bare.write_text("no markers\n")
     with pytest.raises(RisjamError, match="has no generated section"):
-        cl.splice_report(bare, block)
+        rp.splice_report(bare, block)
     assert bare.read_text() == "no markers\n"
-    cl.main(["--results", str(results), "--out", str(tmp_path / "c"), "--report", str(report)])
-    assert cl.generated_section(report) == cl.report_block(results).strip("\n")
+    rp.main(["--results", str(results), "--out", str(tmp_path / "c"), "--report", str(report)])
+    assert rp.generated_section(report) == rp.report_block(results).strip("\n")
     with pytest.raises(SystemExit):
-        cl.main(["--results", str(results), "--out", str(tmp_path / "c"), "--report", str(bare)])
+        rp.main(["--results", str(results), "--out", str(tmp_path / "c"), "--report", str(bare)])
     assert "has no generated section" in capsys.readouterr().err
 
 
@@ -331,7 +335,7 @@ def long_results(tmp_path_factory) -> Path:
 
 def test_last_100_episodes_are_exactly_the_last_100(long_results):
     """"last 100" (the training table and the seed spread) averages episodes E-99..E: 100 of them, not 101."""
-    from risjam.schema import TRAIN, read_table
+    from risjam.storage.schema import TRAIN, read_table
 
     train = read_table(long_results / "train.csv", TRAIN)
     assert train.episode.max() == 250

@@ -183,7 +183,7 @@ def test_every_option_of_every_command_has_help():
 def test_one_default_profile_stated_in_the_help(command):
     import typer.main
 
-    from risjam.experiments.profiles import DEFAULT_PROFILE
+    from risjam.profiles import DEFAULT_PROFILE
 
     cmd = typer.main.get_command(app).commands[command]
     (param,) = [p for p in cmd.params if p.name == "profile"]
@@ -253,7 +253,7 @@ def test_interrupted_training_prints_the_resume_command_and_it_resumes_exactly(t
     import shlex
     import signal
 
-    import risjam.experiments.train as tr
+    import risjam.systems.training as tr
 
     full = ["train", *FAST, "--episodes", "3"]
     assert run(*full, "--out", str(tmp_path / "full")).exit_code == 0

@@ -12,10 +12,11 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from risjam.experiments import claims as cl
-from risjam.experiments import findings as fd
-from risjam.experiments import sweep as sw
-from risjam.schema import BEYOND_CSI, TEST_EPISODES
+from risjam.stats import measures as ms
+from risjam.stats import statistics as sts
+from risjam.stats import findings as fd
+from risjam.orchestration import sweep as sw
+from risjam.storage.schema import BEYOND_CSI, TEST_EPISODES
 from test_findings import _outcomes, _write
 from test_sweep import _synthetic
 
@@ -25,22 +26,23 @@ LEVELS = [0.025, 0.975]
 # --------------------------------------------------------------------------------------- claims: percentile bootstrap
 def test_percentile_ci_is_the_2_5_and_97_5_percent_quantiles():
     x = np.random.default_rng(0).normal(size=4001)
-    assert cl.percentile_ci(x) == pytest.approx(tuple(np.quantile(x, LEVELS)), rel=0, abs=0)
-    assert cl.CI_LEVEL == 0.95
+    assert sts.percentile_ci(x) == pytest.approx(tuple(np.quantile(x, LEVELS)), rel=0, abs=0)
+    assert sts.CI_LEVEL == 0.95
 
 
 @pytest.fixture
 def recorded_cis(monkeypatch):
-    """Every call of claims.percentile_ci: (replicates, level passed or None, result)."""
+    """Every call of statistics.percentile_ci: (replicates, level passed or None, result)."""
     calls = []
-    original = cl.percentile_ci
+    original = sts.percentile_ci
 
     def recorder(replicates, *args, **kwargs):
         out = original(replicates, *args, **kwargs)
         calls.append((np.array(replicates, copy=True), out))
         return out
 
-    monkeypatch.setattr(cl, "percentile_ci", recorder)
+    monkeypatch.setattr(sts, "percentile_ci", recorder)  # contrast_stats
+    monkeypatch.setattr(ms, "percentile_ci", recorder)  # optimality_gap
     return calls
 
 
@@ -60,19 +62,19 @@ def test_contrast_goal_reach_and_optimality_gap_cis_are_95_percent(recorded_cis)
     the 2.5 / 97.5 % quantiles of its bootstrap replicates, recomputed here from the replicates each call received."""
     rng = np.random.default_rng(4)
     planner = rng.uniform(4.0, 8.0, 25)
-    scores = cl.system_scores(_episodes({
+    scores = ms.system_scores(_episodes({
         ("baseline3", 20): planner[None, :],
         ("td3", 20): planner * rng.uniform(0.3, 0.7, (4, 1)) + rng.normal(0, 0.3, (4, 25)),
         ("ddpg", 20): planner * rng.uniform(0.2, 0.6, (3, 1)) + rng.normal(0, 0.3, (3, 25)),
     }), n_boot=500)
     # contrast_stats, checked also against its replicates rebuilt with the documented generator
-    a, b = (cl.test_term(scores[k], "mean_rate", 30.0, [30.0]) for k in ("td3 N=20", "ddpg N=20"))
-    st = cl.contrast_stats([a], [b], +1, "levels")
-    boot = cl.bootstrap_side([a, cl.Term(b.system, -b.weight, b.point, b.replicates, b.learned)], 500,
-                             np.random.default_rng([cl.BOOT_SEED, zlib.crc32(b"levels")]))
+    a, b = (ms.test_term(scores[k], "mean_rate", 30.0, [30.0]) for k in ("td3 N=20", "ddpg N=20"))
+    st = sts.contrast_stats([a], [b], +1, "levels")
+    boot = sts.bootstrap_side([a, sts.Term(b.system, -b.weight, b.point, b.replicates, b.learned)], 500,
+                             np.random.default_rng([sts.BOOT_SEED, zlib.crc32(b"levels")]))
     assert (st["ci_lo"], st["ci_hi"]) == pytest.approx(tuple(np.quantile(boot, LEVELS)), rel=1e-12)
-    reach = cl.goal_reach(scores).set_index("system")
-    gap = cl.optimality_gap(scores).set_index("system")
+    reach = ms.goal_reach(scores).set_index("system")
+    gap = ms.optimality_gap(scores).set_index("system")
     assert len(recorded_cis) == 1 + 3 + 2  # the contrast, goal_reach of 3 systems, the gap of 2
     for replicates, (lo, hi) in recorded_cis:
         assert (lo, hi) == pytest.approx(tuple(np.quantile(replicates, LEVELS)), rel=1e-12)
@@ -148,7 +150,7 @@ def test_sensitivity_figure_draws_95_percent_t_intervals():
 
 
 def test_choice_effects_are_95_percent_welch_intervals_also_in_the_printed_table(monkeypatch, capsys):
-    """choice_effects' default and the table ``python -m risjam.experiments.sweep`` prints (its call site)."""
+    """choice_effects' default and the table ``python -m risjam.orchestration.sweep`` prints (its call site)."""
     base = _synthetic(["bs"], [[10, 20, 30]], rates=[1.0, 2.0, 3.0], key="ju_rician")
     alt = _synthetic(["jammer"], [[40, 50, 90]], rates=[2.0, 2.5, 4.5], key="ju_rician").assign(varied="ju_rician")
     df = pd.concat([base, alt], ignore_index=True)

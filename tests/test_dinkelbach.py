@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from risjam.baselines.dinkelbach import dinkelbach, optimal_phases, sinr
+from risjam.systems.dinkelbach import dinkelbach, optimal_phases, sinr
 from risjam.errors import RisjamError
 
 RHO, KAPPA1, KAPPA2, BETA = 1e-3, 3.5, 2.8, 10**0.3
@@ -191,7 +191,7 @@ def test_warm_start_shape_and_bad_inputs():
 
 
 def test_best_phase_closed_form_matches_dense_search():
-    from risjam.baselines.dinkelbach_kernel import best_phase
+    from risjam.systems.dinkelbach_kernel import best_phase
 
     rng = np.random.default_rng(11)
     p1, q1 = _cn(rng, (200,)) * 2, _cn(rng, (200,)) * 2
@@ -210,7 +210,7 @@ def test_best_phase_closed_form_matches_dense_search():
 @pytest.mark.numeric
 def test_optimum_lies_in_stationary_family():
     """At the returned optimum v_n = e^{j arg alpha} exp(j angle(conj(a_n) - w conj(b_n))), w = lambda beta / alpha."""
-    from risjam.baselines.dinkelbach import _normalise, family_point
+    from risjam.systems.dinkelbach import _normalise, family_point
 
     rng = np.random.default_rng(12)
     for n in (20, 100):
@@ -280,7 +280,7 @@ def _hessian_parts(rng: np.random.Generator, n: int):
 
 def test_kernel_linear_algebra_against_dense():
     """The O(N) Woodbury solve, inertia count and top eigenvector against dense numpy linear algebra."""
-    from risjam.baselines import dinkelbach_kernel as kern
+    from risjam.systems import dinkelbach_kernel as kern
 
     rng = np.random.default_rng(22)
     for n in (5, 20, 60):
@@ -301,7 +301,7 @@ def test_kernel_linear_algebra_against_dense():
 
 def test_null_projection_reaches_target():
     """Gauss-Newton projection onto beta = target: exact to rounding for a reachable target, step at most pi/2."""
-    from risjam.baselines import dinkelbach_kernel as kern
+    from risjam.systems import dinkelbach_kernel as kern
 
     rng = np.random.default_rng(23)
     n = 30
@@ -318,7 +318,7 @@ def test_null_projection_reaches_target():
 
 def test_normalised_problem_is_the_sinr():
     """gamma of the normalised problem times its scale equals eq. (snrsnr) evaluated on the raw channels."""
-    from risjam.baselines.dinkelbach import _normalise
+    from risjam.systems.dinkelbach import _normalise
 
     rng = np.random.default_rng(24)
     ch = scenario_channels(rng, (4, 3), 16)

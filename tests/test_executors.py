@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from risjam.errors import RisjamError
-from risjam.experiments.executors import Job, RAY_MISSING, is_complete, make_executor, run_sweep
+from risjam.orchestration.executors import Job, RAY_MISSING, is_complete, make_executor, run_sweep
 
 sys.path.insert(0, str(Path(__file__).parent))
 import sweep_jobs  # noqa: E402  (top-level job functions, picklable by reference)
@@ -146,7 +146,7 @@ def test_sigterm_to_the_driver_stops_its_workers(tmp_path):
         import sys
         sys.path.insert(0, {str(Path(__file__).parent)!r})
         from pathlib import Path
-        from risjam.experiments.executors import Job, run_sweep
+        from risjam.orchestration.executors import Job, run_sweep
         from sweep_jobs import sleep_with_pid
         if __name__ == "__main__":
             run_sweep([Job("long", sleep_with_pid, {{"pid_file": {str(pid_file)!r}}}, Path({str(tmp_path / "run")!r}))],

@@ -1,8 +1,8 @@
-"""Figures 4-11 render from a small synthetic results directory (valid per risjam.schema) and handle gaps."""
+"""Figures 4-11 render from a small synthetic results directory (valid per risjam.storage.schema) and handle gaps."""
 
 from __future__ import annotations
 
-from risjam.experiments.plot import render as _render  # reads a results directory, then draws
+from risjam.orchestration.plot import render as _render  # reads a results directory, then draws
 
 import os
 from pathlib import Path
@@ -15,17 +15,11 @@ from matplotlib.container import ErrorbarContainer
 
 from risjam import figures
 from risjam.errors import RisjamError
-from risjam.figures.data import (
-    bootstrap_curve_ci,
-    bootstrap_mean_ci,
-    convergence_stats,
-    most_frequent_jammer,
-    smoothing_window,
-    trailing_mean,
-)
+from risjam.figures.data import bootstrap_curve_ci, bootstrap_mean_ci, most_frequent_jammer
+from risjam.stats.statistics import convergence_stats, smoothing_window, trailing_mean
 from risjam.figures.style import system_style
 from risjam.figures.training import running_average
-from risjam.schema import LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN, write_table
+from risjam.storage.schema import LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN, write_table
 
 SYSTEMS = [("td3", 20), ("td3", 40), ("baseline2", 20), ("ddpg", 20), ("ddpg", 40), ("baseline1", 0)]
 DURATIONS = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
@@ -89,7 +83,7 @@ def results(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def tables(results) -> dict[str, pd.DataFrame]:
-    from risjam.schema import read_table
+    from risjam.storage.schema import read_table
 
     return {t.name: read_table(results / f"{t.name}.csv", t) for t in (TRAIN, TEST_EPISODES, TEST_STEPS, LANDMARKS)}
 
@@ -351,7 +345,7 @@ def test_figures_never_import_the_computing_layers():
     src = Path(figures.__file__).parent
     for path in src.glob("*.py"):
         text = path.read_text()
-        for layer in ("risjam.sim", "risjam.agents", "risjam.baselines", "risjam.experiments"):
+        for layer in ("risjam.sim", "risjam.systems", "risjam.protocol", "risjam.orchestration"):
             assert layer not in text, f"{path.name} imports {layer}"
 
 
@@ -375,7 +369,7 @@ def test_render_uses_the_landmark_jammer_as_nominal(tmp_path, monkeypatch):
         return render_mod.fig7(df, jammer=jammer)
 
     monkeypatch.setitem(render_mod.FIGURES, "7", (spy, render_mod.FIGURES["7"][1]))
-    __import__("risjam.experiments.plot", fromlist=["render"]).render(results, tmp_path / "out", "7")
+    __import__("risjam.orchestration.plot", fromlist=["render"]).render(results, tmp_path / "out", "7")
     assert tuple(seen["jammer"]) == NOMINAL
 
 
@@ -453,7 +447,7 @@ def test_a_changed_figure_is_rewritten(results, tmp_path):
     out = tmp_path / "figs"
     _render(results, out, "7")
     (out / "fig7.png").write_bytes(b"stale")
-    from risjam.experiments.gather import read_results
+    from risjam.storage.gather import read_results
     from risjam.figures.render import draw
 
     d = draw(read_results(results), out, "7")
@@ -462,7 +456,7 @@ def test_a_changed_figure_is_rewritten(results, tmp_path):
 
 
 def test_figures_lacking_inputs_are_skipped_with_a_notice(results, tmp_path):
-    from risjam.experiments.gather import read_results
+    from risjam.storage.gather import read_results
     from risjam.figures.render import draw
 
     tables = read_results(results)

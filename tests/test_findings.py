@@ -9,9 +9,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from risjam.experiments import claims as cl
-from risjam.experiments import findings as fd
-from risjam.schema import (BEYOND_CSI, BEYOND_JAMMER_MOTION, BEYOND_PHASE_BITS, BEYOND_RIS_SIZE, FINDINGS_TABLES,
+from risjam.stats import claims as cl
+from risjam.stats import report as rp
+from risjam.stats import findings as fd
+from risjam.storage.schema import (BEYOND_CSI, BEYOND_JAMMER_MOTION, BEYOND_PHASE_BITS, BEYOND_RIS_SIZE, FINDINGS_TABLES,
                            TEST_EPISODES, read_table, write_table)
 from test_figures import make_results
 
@@ -215,21 +216,21 @@ def test_ris_size_gains_and_the_smallest_n_rule(tmp_path):
 
 def test_report_block_with_and_without_beyond_tables(tmp_path):
     results = make_results(tmp_path / "r", test_episodes=6)
-    bare = cl.report_block(results, n_boot=100)
+    bare = rp.report_block(results, n_boot=100)
     assert "## Beyond the paper" in bare and "Not run: beyond_csi.csv absent." in bare
     assert bare.index(cl.VERDICT_RULE) < bare.index("## Beyond the paper") < bare.index("## Measured tables")
-    assert not any(p.name.startswith("findings_") for p in cl.write(results, n_boot=100).values())
+    assert not any(p.name.startswith("findings_") for p in rp.write(results, n_boot=100).values())
     e = 6
     frames = [{"algo": "baseline2", "n_elements": 20, "seed": s, "duration_s": 30.0, "impairment": "nmse_db",
                "level": lv, **_outcomes(np.full(e, 5.0 - 0.1 * (lv + 30)))} for s in range(2) for lv in NMSE]
     write_table(pd.concat(map(pd.DataFrame, frames)), results / "beyond_csi.csv", BEYOND_CSI)
     _phase_bits(results / "beyond_phase_bits.csv")
     _ris_size(results / "beyond_ris_size.csv")
-    block = cl.report_block(results, n_boot=100)
+    block = rp.report_block(results, n_boot=100)
     for title in ("What CSI is worth", "Discrete RIS phases", "The RIS size"):
         assert f"### {title}" in block
     assert "Not run: beyond_jammer_motion.csv absent." in block and "Not run: beyond_csi" not in block
-    paths = cl.write(results, n_boot=100)
+    paths = rp.write(results, n_boot=100)
     for name in ("findings_csi", "findings_phase_bits", "findings_ris_size"):
         assert len(read_table(paths[name], FINDINGS_TABLES[name])) > 0
     assert "findings_jammer_motion" not in paths

@@ -9,8 +9,10 @@ import pandas as pd
 import pytest
 import torch
 
-from risjam.baselines import planner as P
-from risjam.experiments import claims as cl
+from risjam.systems import planner as P
+from risjam.systems import planner_solver as PS
+from risjam.stats import measures as ms
+from risjam.stats import statistics as sts
 
 torch.set_num_threads(1)
 
@@ -27,8 +29,8 @@ def test_saturation_figure_draws_the_collapse_rule_of_the_claims():
                           for s, vals in sat.items() for e, v in zip(episodes, vals)])
     fig = fig_saturation(train)
     lines = fig.axes[0].lines
-    rule = cl.collapsed_seeds(train).set_index("seed")
-    assert cl.COLLAPSE_WINDOW == 100 and cl.COLLAPSE_SATURATION == 0.5
+    rule = ms.collapsed_seeds(train).set_index("seed")
+    assert sts.COLLAPSE_WINDOW == 100 and sts.COLLAPSE_SATURATION == 0.5
     for s, vals in sat.items():
         naive = [np.mean(vals[max(0, i - 99):i + 1]) for i in range(vals.size)]
         assert np.allclose(lines[s].get_xdata(), episodes) and np.allclose(lines[s].get_ydata(), naive, rtol=1e-12)
@@ -60,11 +62,11 @@ def test_sensitivities_and_exact_hessian_match_brute_force():
         a = np.zeros(n * 3)
         a[j] = 1.0
         jac[:, :, j] = _kinematics(a.reshape(n, 3), delta) - base
-    lq, lv = P._sensitivities(n, delta)
+    lq, lv = PS.sensitivities(n, delta)
     assert np.allclose(lq, jac[:, 0, 0::3], atol=1e-14) and np.allclose(lv, jac[:, 3, 0::3], atol=1e-14)
     rng = np.random.default_rng(0)
     blocks = rng.normal(size=(n, 6, 6))
     blocks = blocks + blocks.transpose(0, 2, 1)
     want = sum(jac[t].T @ blocks[t] @ jac[t] for t in range(n))
-    got = P._HessianMap(n, delta)(torch.tensor(blocks)).numpy()
+    got = PS.HessianMap(n, delta)(torch.tensor(blocks)).numpy()
     assert np.allclose(got, want, rtol=1e-10, atol=1e-12)

@@ -18,9 +18,9 @@ from typer.testing import CliRunner
 
 from risjam.cli import app
 from risjam.errors import RisjamError
-from risjam.experiments import gather as G
-from risjam.experiments.profiles import get_profile
-from risjam.schema import TEST_EPISODES, TEST_STEPS, TRAIN, read_table, write_table
+from risjam.storage import gather as G
+from risjam.profiles import get_profile
+from risjam.storage.schema import TEST_EPISODES, TEST_STEPS, TRAIN, read_table, write_table
 
 runner = CliRunner()
 NOMINAL = (-25.0, -25.0)
@@ -134,8 +134,8 @@ def test_a_nominal_column_that_is_not_boolean_is_a_user_error(tmp_path):
 
 
 def test_evaluate_marks_the_trained_jammer_nominal(tmp_path):
-    from risjam.experiments.systems_run import reference_run
-    from risjam.experiments.evaluate import evaluate
+    from risjam.systems.untrained import reference_run
+    from risjam.protocol.evaluate import evaluate
     from risjam.scenario import load_scenario
 
     run = reference_run("straight", load_scenario(), tmp_path)
@@ -241,7 +241,7 @@ def test_plot_user_errors_are_one_line(tmp_path, args, needle):
 
 # ---------------------------------------------------------------------------------------------------- reproduce-all
 def test_reproduce_all_writes_to_a_scratch_directory_unless_told(tmp_path, monkeypatch):
-    import risjam.experiments.reproduce as reproduce
+    import risjam.orchestration.reproduce as reproduce
 
     seen: list[Path] = []
     monkeypatch.setattr(reproduce, "reproduce_all", lambda profile, out, **kw: seen.append(Path(out)))
@@ -291,9 +291,9 @@ def test_reproduce_all_refuses_a_run_made_with_another_profile(tmp_path):
 
 def test_reproduce_all_never_replaces_an_existing_test(tmp_path):
     """A user's own test of a run stays; the protocol's test goes into its own directory and is what gets gathered."""
-    from risjam.experiments.systems_run import reference_run
-    from risjam.experiments.evaluate import evaluate
-    from risjam.experiments.reproduce import reproduce_all
+    from risjam.systems.untrained import reference_run
+    from risjam.protocol.evaluate import evaluate
+    from risjam.orchestration.reproduce import reproduce_all
     from risjam.scenario import load_scenario
 
     out = tmp_path / "out"
@@ -336,7 +336,7 @@ def test_git_commit_never_takes_the_index_lock(monkeypatch):
     run cannot collide with the user's git work, nor leave index.lock when stopped); the sha is git's own."""
     import subprocess
 
-    from risjam.experiments import rundir
+    from risjam.storage import rundir
 
     calls = []
     real = subprocess.run

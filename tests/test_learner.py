@@ -15,15 +15,15 @@ import torch
 from gymnasium.utils.env_checker import check_env
 from typer.testing import CliRunner
 
-import risjam.experiments.train as tr
-from risjam.agents.td3 import TD3Config, TD3Ensemble, config_for
+import risjam.systems.training as tr
+from risjam.systems.td3 import TD3Config, TD3Ensemble, config_for
 from risjam.cli import app
 from risjam.errors import RisjamError
-from risjam.experiments.claims import collapsed_seeds
-from risjam.experiments.profiles import get_profile
-from risjam.experiments.sweep import parse_points, point_name, points
+from risjam.stats.measures import collapsed_seeds
+from risjam.profiles import get_profile
+from risjam.orchestration.sweep import parse_points, point_name, points
 from risjam.scenario import load_scenario
-from risjam.schema import TRAIN, read_sweep, read_table, write_table
+from risjam.storage.schema import TRAIN, read_sweep, read_table, write_table
 from risjam.sim.batch import BatchSim
 from risjam.sim.env import RisUavEnv, register
 

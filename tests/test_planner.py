@@ -18,9 +18,10 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from risjam.baselines import planner as P
-from risjam.experiments import systems_run as R
-from risjam.baselines.systems import phase_solver_for
+from risjam.systems import planner as P
+from risjam.systems import untrained as R
+from risjam.protocol.evaluate import planner_run
+from risjam.systems.registry import phase_solver_for
 from risjam.cli import app
 from risjam.scenario import load_scenario, scenario_for_test
 from risjam.sim.batch import BatchSim
@@ -78,7 +79,7 @@ def small_run(tmp_path_factory):
     """`run` on the small mission: plans T = 4 s, runs the test protocol (2 episodes), writes the run dir."""
     out = tmp_path_factory.mktemp("planner")
     sc = small_scenario()
-    run_dir = R.planner_run(sc, out, [4.0], episodes=2, cfg=P.planner_config(SMALL_CFG), trajectory_episodes=1)
+    run_dir = planner_run(sc, out, [4.0], episodes=2, cfg=P.planner_config(SMALL_CFG), trajectory_episodes=1)
     return sc, run_dir
 
 

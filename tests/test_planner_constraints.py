@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from risjam.baselines import planner as P
+from risjam.systems import planner as P
 from risjam.scenario import load_scenario
 
 torch.set_num_threads(1)

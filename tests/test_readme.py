@@ -109,7 +109,7 @@ def test_readme_pandas_snippet_gives_the_report_numbers(monkeypatch):
     import numpy as np
     import pandas as pd
 
-    from risjam.experiments.claims import measure
+    from risjam.stats.measures import measure
 
     (snippet,) = [s for s in _python_snippets() if "gathered_table(" in s]
     monkeypatch.chdir(ROOT)
@@ -138,8 +138,8 @@ def test_readme_pandas_snippet_gives_the_report_numbers(monkeypatch):
 
 def test_report_tables_are_generated_from_the_committed_csvs():
     """Nothing in the REPORT's verdict and measured tables is typed by hand: its generated section is what
-    ``python -m risjam.experiments.claims --report`` computes from the committed CSVs now."""
-    from risjam.experiments.claims import generated_section, report_block
+    ``python -m risjam.stats.claims --report`` computes from the committed CSVs now."""
+    from risjam.stats.report import generated_section, report_block
 
     results = ROOT / "results"
     assert generated_section(results / "REPORT.md") == report_block(results).strip("\n")
@@ -148,10 +148,10 @@ def test_report_tables_are_generated_from_the_committed_csvs():
 
 # ---------------------------------------------------------------------------------------- README schema tables
 def _schema_comments() -> dict[str, dict[str, tuple[str, str]]]:
-    """table name -> column -> (dtype, inline comment) as written in risjam/schema.py."""
+    """table name -> column -> (dtype, inline comment) as written in risjam/storage/schema.py."""
     out: dict[str, dict[str, tuple[str, str]]] = {}
     table = None
-    lines = (ROOT / "risjam" / "schema.py").read_text().splitlines()
+    lines = (ROOT / "risjam" / "storage" / "schema.py").read_text().splitlines()
     for prev, line in zip([""] + lines, lines):
         if re.match(r"^[A-Z_]+ = Table\($", prev):
             m = re.match(r'^    "(\w+)",$', line)
@@ -169,7 +169,7 @@ def _schema_comments() -> dict[str, dict[str, tuple[str, str]]]:
 
 def test_readme_schema_tables_match_the_schema():
     """Columns, dtypes, doc and key of every documented table; a column's meaning is schema.py's comment on it."""
-    from risjam.schema import TABLES
+    from risjam.storage.schema import TABLES
 
     readme = (ROOT / "README.md").read_text()
     comments = _schema_comments()

@@ -9,18 +9,18 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from risjam.baselines.references import (
+from risjam.systems.references import (
     CoPhaseSolver,
     cophase,
     max_straight_distance,
     reachable,
     straight_policy,
 )
-from risjam.experiments.systems_run import reference_run
+from risjam.systems.untrained import reference_run
 from risjam.errors import RisjamError
-from risjam.experiments.evaluate import evaluate
-from risjam.experiments.rundir import is_complete, read_config, system_of
-from risjam.experiments.train import make_sim
+from risjam.protocol.evaluate import evaluate
+from risjam.storage.rundir import is_complete, read_config, system_of
+from risjam.systems.training import make_sim
 from risjam.scenario import load_scenario, scenario_for_test
 from risjam.sim.channels import sinr
 

@@ -9,10 +9,10 @@ import pandas as pd
 import pytest
 from matplotlib.image import imread
 
-from risjam.experiments.evaluate import evaluate
-from risjam.experiments.gather import gathered_table, gathered_tables
-from risjam.experiments.profiles import get_profile
-from risjam.experiments.reproduce import (
+from risjam.protocol.evaluate import evaluate
+from risjam.storage.gather import gathered_table, gathered_tables
+from risjam.profiles import get_profile
+from risjam.orchestration.reproduce import (
     BEYOND,
     PLANNED_SYSTEMS,
     REFERENCE_SYSTEMS,
@@ -25,8 +25,8 @@ from risjam.experiments.reproduce import (
     reproduce_all,
     run_name,
 )
-from risjam.experiments.train import load_policy
-from risjam.schema import (BEYOND_TABLES, CLAIMS, CONVERGENCE, GOAL_REACH, LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN,
+from risjam.systems.training import load_policy
+from risjam.storage.schema import (BEYOND_TABLES, CLAIMS, CONVERGENCE, GOAL_REACH, LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN,
                            read_table)
 
 # the systems' (algo, n_elements) as in the tables: Baseline 1 has N = 0, TD3 trained at b = 1 is "td3-b1"
@@ -37,7 +37,7 @@ ALL = TRAINED | set(REFERENCE_SYSTEMS) | set(PLANNED_SYSTEMS)
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory) -> tuple[Path, list[str]]:
     out = tmp_path_factory.mktemp("smoke")
-    from risjam.experiments.claims import REPORT_BEGIN, REPORT_END
+    from risjam.stats.report import REPORT_BEGIN, REPORT_END
 
     (out / "REPORT.md").write_text(f"# hand-written\n\n{REPORT_BEGIN}\nstale\n{REPORT_END}\n\nmore prose\n")
     lines: list[str] = []
@@ -108,8 +108,8 @@ def test_claims_tables_written(smoke):
 def test_report_section_regenerated_and_prose_kept(smoke):
     """reproduce-all rewrites a report's generated section from the gathered CSVs (verdicts, optimality gap to the
     planner, the beyond-the-paper findings) and keeps the hand-written text around it."""
-    from risjam.experiments.claims import generated_section, report_block
-    from risjam.schema import FINDINGS_TABLES, OPTIMALITY_GAP
+    from risjam.stats.report import generated_section, report_block
+    from risjam.storage.schema import FINDINGS_TABLES, OPTIMALITY_GAP
 
     out, _ = smoke
     text = (out / "REPORT.md").read_text()

@@ -16,16 +16,16 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-import risjam.experiments.evaluate as ev
-import risjam.experiments.train as tr
-import risjam.schema as schema
+import risjam.protocol.evaluate as ev
+import risjam.systems.training as tr
+import risjam.storage.schema as schema
 from risjam.cli import app
 from risjam.errors import RisjamError
-from risjam.experiments import gather as G
-from risjam.experiments.blobs import blob_bytes, load_blob
-from risjam.experiments.profiles import get_profile
+from risjam.storage import gather as G
+from risjam.storage.blobs import blob_bytes, load_blob
+from risjam.profiles import get_profile
 from risjam.scenario import load_scenario
-from risjam.schema import TEST_EPISODES, TEST_STEPS, TRAIN, read_table, write_table
+from risjam.storage.schema import TEST_EPISODES, TEST_STEPS, TRAIN, read_table, write_table
 
 ROOT = Path(__file__).resolve().parent.parent
 SC = load_scenario({"n_x": 2, "n_y": 2}).replace(horizon_s=2.0)  # N = 4, 20 slots per episode
@@ -188,7 +188,7 @@ def test_compact_converts_in_place_without_changing_a_number(run, tmp_path, monk
     got = G.gathered_tables(root)
     for name, df in old.items():  # what readers see is exactly the old gathered table
         pd.testing.assert_frame_equal(got[name], df, check_exact=True)
-    from risjam.experiments.gather import read_results
+    from risjam.storage.gather import read_results
 
     assert set(read_results(root)) >= {"train", "test_episodes", "test_steps"}
     assert gzip.decompress((root / "beyond_x.csv.gz").read_bytes()) == b"a,b\n1,0.1234567891\n" * 10

@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 
 from risjam.cli import app
 from risjam.errors import RisjamError
-from risjam.experiments.sweep import parse_axes, parse_systems, point_name, points
-from risjam.schema import TEST_EPISODES, read_sweep, read_table
+from risjam.orchestration.sweep import parse_axes, parse_systems, point_name, points
+from risjam.storage.schema import TEST_EPISODES, read_sweep, read_table
 
 runner = CliRunner()
 
@@ -135,7 +135,7 @@ def _synthetic(values, dists, rates=None, key="zeta"):
 
 
 def test_calibration_rule_picks_the_smallest_value_meeting_two_of_three():
-    from risjam.experiments.sweep import calibrate
+    from risjam.orchestration.sweep import calibrate
 
     df = _synthetic(["1", "3", "10", "30"], [[80, 90, 85], [5, 30, 40], [4, 9, 40], [2, 3, 4]])
     value, table = calibrate(df, "zeta")
@@ -145,7 +145,7 @@ def test_calibration_rule_picks_the_smallest_value_meeting_two_of_three():
     assert value is None
     # the fallback: median over seeds 85 / 40 / 200 m -> "3", although "10" has the single closest seed
     assert table.median_over_seeds_m.tolist() == [85.0, 40.0, 200.0]
-    from risjam.experiments.sweep import closest
+    from risjam.orchestration.sweep import closest
 
     assert closest(table, "zeta") == "3"
 
@@ -153,7 +153,7 @@ def test_calibration_rule_picks_the_smallest_value_meeting_two_of_three():
 def test_choice_effect_is_welch_difference_of_seed_means():
     from scipy import stats
 
-    from risjam.experiments.sweep import choice_effects
+    from risjam.orchestration.sweep import choice_effects
 
     base = _synthetic(["bs"], [[10, 20, 30]], rates=[1.0, 2.0, 3.0], key="ju_rician")
     alt = _synthetic(["jammer"], [[40, 50, 90]], rates=[2.0, 2.5, 4.5], key="ju_rician").assign(varied="ju_rician")

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import re
-import sys
-import types
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -15,11 +13,11 @@ import pandas as pd
 import pytest
 import torch
 
-import risjam.experiments.train as tr
+import risjam.systems.training as tr
 from risjam.errors import RisjamError
-from risjam.experiments.profiles import get_profile
+from risjam.profiles import get_profile
 from risjam.scenario import load_scenario
-from risjam.schema import TRAIN, read_table
+from risjam.storage.schema import TRAIN, read_table
 
 SC = load_scenario({"n_x": 2, "n_y": 2}).replace(horizon_s=2.0)  # N = 4, 20 slots per episode
 HP = {"batch_size": "16"}
@@ -68,7 +66,7 @@ def test_golden_smoke_csv(tmp_path):
     exactly.
 
     Regenerate (only on purpose, after an intended change of the numbers):
-        python -m risjam.experiments.train --regenerate-golden
+        python -m risjam.systems.training --regenerate-golden
     """
     golden = pd.read_csv(tr.GOLDEN)
     fresh = pd.read_csv(tr.golden_run(tmp_path) / "train.csv")[list(golden.columns)]  # the golden file's columns
@@ -255,8 +253,9 @@ def test_baseline2_uses_the_phase_solver(tmp_path, monkeypatch):
         calls.append((solver, theta0.shape))
         return np.angle(channels["h_ru"])  # any deterministic phase rule will do for the stub
 
-    monkeypatch.setitem(sys.modules, "risjam.baselines.dinkelbach",
-                        types.SimpleNamespace(optimal_phases=optimal_phases))
+    from risjam.systems import dinkelbach
+
+    monkeypatch.setattr(dinkelbach, "optimal_phases", optimal_phases)  # dinkelbach_solver calls it per slot
     run = _train(tmp_path, algo="baseline2", profile=_prof(episodes=2))
     assert run.name == "baseline2-N4" and tr.load_policy(run).act_dim == 3
     assert calls and calls[0] == ("batched", (2, 4))
@@ -419,7 +418,7 @@ def test_training_restores_the_callers_denormal_mode(tmp_path):
     """Training flushes denormals (a speed measure) but leaves the process's floating-point mode as it found it."""
     import torch
 
-    from risjam.experiments.train import flushed_denormals
+    from risjam.systems.training import flushed_denormals
 
     def flushing() -> bool:
         return torch.tensor([1e-40], dtype=torch.float32).mul_(1.0).item() == 0.0

@@ -1,8 +1,9 @@
 """The figures: Figs 4-10 of the paper (Section V), the jammer-robustness Fig 11, the beyond-the-paper Figs 12-15,
 the sweep (sensitivity) figure and the actor-saturation diagnostic.
 
-One function per figure, tidy DataFrames (risjam.schema) in, :class:`matplotlib.figure.Figure` out; never imports
-the simulator, agents, baselines or experiments, so every figure can be redrawn from the CSV files alone.
+One function per figure, tidy DataFrames (risjam.storage.schema) in, :class:`matplotlib.figure.Figure` out; never
+imports the simulator, the systems or the protocol (only the shared estimators of risjam.stats), so every figure can
+be redrawn from the CSV files alone.
 :func:`draw` draws a selection from tables in memory (the plot glue reads a results directory and calls it).
 """
 

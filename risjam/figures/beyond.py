@@ -18,11 +18,8 @@ from matplotlib.ticker import MaxNLocator
 
 from risjam.figures.data import at_duration, bootstrap_mean_ci, nominal_rows, require, rows_of, summarize, systems
 from risjam.figures.style import PAGE_W, new_figure, style, system_style
+from risjam.stats.statistics import CSI_FREE_ALGOS, crossover, pick_duration
 
-NOMINAL_T = 30.0
-#: systems drawn as horizontal references in Fig. 12: they need no CSI of the jammer's links (TD3 learns the phases
-#: from the SINR; the co-phased straight flight aligns the BS path only)
-CSI_FREE_ALGOS = ("td3", "straight-cophase")
 _RATE = "Data rate (bit/s/Hz)\n(mean ± 95% bootstrap CI)"
 _DIST = "Finishing distance (m)\n(mean ± 95% bootstrap CI)"
 _LABELS = {"straight": "straight flight, θ = 0", "straight-cophase": "straight flight, co-phased",
@@ -30,29 +27,6 @@ _LABELS = {"straight": "straight flight, θ = 0", "straight-cophase": "straight 
 # colours from the one style table (risjam.figures.style), so a reference looks the same in every figure
 _REF_STYLE = {algo: (system_style(algo, 20).color, system_style(algo, 20).marker, ls) for algo, ls in
               (("straight", ":"), ("straight-cophase", "--"), ("straight-dinkelbach", "-."), ("baseline2", "-"))}
-
-
-def pick_duration(df: pd.DataFrame, duration_s: float | None = None) -> float:
-    """``duration_s`` if given, else 30 s when present, else the largest T of ``df``."""
-    if duration_s is not None:
-        return float(duration_s)
-    return NOMINAL_T if len(at_duration(df, NOMINAL_T)) else float(df["duration_s"].max())
-
-
-def crossover(x: Sequence[float], y: Sequence[float], level: float) -> float | None:
-    """The first x at which the curve y(x) (sorted by x, linear between points) falls to ``level`` or below: where a
-    constant ``level`` overtakes it.  ``x[0]`` if it is at or below already; None if it never is."""
-    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
-    order = np.argsort(x)
-    x, y = x[order], y[order]
-    if len(x) == 0:
-        return None
-    if y[0] <= level:
-        return float(x[0])
-    for i in range(1, len(x)):
-        if y[i] <= level:
-            return float(x[i - 1] + (y[i - 1] - level) / (y[i - 1] - y[i]) * (x[i] - x[i - 1]))
-    return None
 
 
 def _label(algo: str, n: int) -> str:
@@ -293,4 +267,4 @@ def fig15(beyond_ris_size: pd.DataFrame, test_episodes: pd.DataFrame | None = No
     return fig
 
 
-__all__ = ["CSI_FREE_ALGOS", "crossover", "fig12", "fig13", "fig14", "fig15", "pick_duration"]
+__all__ = ["fig12", "fig13", "fig14", "fig15"]

@@ -18,7 +18,7 @@ from pathlib import Path
 import pandas as pd
 from matplotlib.figure import Figure
 
-from risjam.atomic import atomic_write_bytes
+from risjam.storage.atomic import atomic_write_bytes
 from risjam.errors import RisjamError
 from risjam.figures.beyond import fig12, fig13, fig14, fig15
 from risjam.figures.data import landmark_jammer
@@ -27,8 +27,8 @@ from risjam.figures.style import close, to_bytes
 from risjam.figures.testing import fig7, fig8, fig9, fig10
 from risjam.figures.training import fig4, fig_saturation
 from risjam.figures.trajectory import fig5, fig6
-from risjam.schema import (BEYOND_CSI, BEYOND_JAMMER_MOTION, BEYOND_PHASE_BITS, BEYOND_RIS_SIZE, BEYOND_TABLES,
-                           LANDMARKS, TABLES, TEST_EPISODES, TEST_STEPS, TRAIN, Table, read_sweep, read_table)
+from risjam.storage.schema import (BEYOND_CSI, BEYOND_JAMMER_MOTION, BEYOND_PHASE_BITS, BEYOND_RIS_SIZE, LANDMARKS,
+                                   TEST_EPISODES, TEST_STEPS, TRAIN, Table)
 
 #: figure id -> (function, tables it reads, in argument order).
 #: Figs 7-10 also take the landmarks' jammer, when landmarks.csv exists, as the nominal position: with robustness

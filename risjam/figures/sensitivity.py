@@ -1,6 +1,6 @@
 """Sensitivity figure of a sweep: test rate and finishing distance at one T against each swept key, per system.
 
-Reads ``sweep.csv`` alone (schema :func:`risjam.schema.sweep_table`).  One column of panels per swept key: the
+Reads ``sweep.csv`` alone (schema :func:`risjam.storage.schema.sweep_table`).  One column of panels per swept key: the
 ``--grid`` keys share one panel (x = the first grid key, the others as separate lines), every ``--vary`` key gets its
 own, drawn from its points plus the default point.  Each point shows the mean over training seeds with a 95 %
 Student-t interval over seeds (with 3 seeds a percentile bootstrap cannot reach 95 % coverage; the t interval is the
@@ -16,7 +16,7 @@ from scipy import stats
 
 from risjam.errors import RisjamError
 from risjam.figures.style import COLUMN_W, new_figure, style, system_style
-from risjam.schema import SWEEP_METRICS
+from risjam.storage.schema import SWEEP_METRICS
 
 
 def seed_ci(values: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:

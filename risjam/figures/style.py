@@ -1,6 +1,6 @@
 """Shared look of every figure: IEEE column sizes, ~8 pt fonts, one colour/marker/label per system.
 
-A *system* is the pair ``(algo, n_elements)`` of the tidy tables (risjam.schema).  The six systems of the paper's
+A *system* is the pair ``(algo, n_elements)`` of the tidy tables (risjam.storage.schema).  The six systems of the paper's
 Section V are listed in :data:`SYSTEMS` in the order of the panels of Fig. 4; the non-learning references and the
 model-based planner in :data:`REFERENCES` (greys and dark colours, dotted/dash-dotted: yardsticks, not contenders).  A
 reference on another RIS size keeps its colour and gets ", N=<n>" in its label.  Any other system found in the data
@@ -99,7 +99,7 @@ def system_style(algo: str, n_elements: int) -> SystemStyle:
     if key in _BY_KEY:
         return _BY_KEY[key]
     base, sep, bits = key[0].rpartition("-b")
-    if sep and bits.isdigit() and base:  # trained with b-bit phases (risjam.schema.system_name): its system, dotted
+    if sep and bits.isdigit() and base:  # trained with b-bit phases (risjam.storage.schema.system_name): its system, dotted
         s = system_style(base, key[1])
         marker = next(m for m in (*_BITS_MARKERS[int(bits) % len(_BITS_MARKERS):], *_BITS_MARKERS) if m != s.marker)
         return SystemStyle(key[0], key[1], f"{s.label}, trained at b={bits}", s.color, marker, (0, (1, 1.2)))

@@ -8,8 +8,9 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
-from risjam.figures.data import CI_NOTE_SEEDS, bootstrap_curve_ci, convergence_stats, require, rows_of
+from risjam.figures.data import CI_NOTE_SEEDS, bootstrap_curve_ci, require, rows_of
 from risjam.figures.style import PAGE_W, SYSTEMS, new_figure, style
+from risjam.stats.statistics import COLLAPSE_SATURATION, COLLAPSE_WINDOW, convergence_stats
 
 
 def running_average(rewards: np.ndarray) -> np.ndarray:
@@ -27,7 +28,7 @@ def fig4(train: pd.DataFrame) -> Figure:
     running average r̄_i (thick black), each the mean over seeds (r̄_i taken per seed first) with a 95 % bootstrap
     band over seeds; with several seeds, every seed's r̄_i as a light line.  Markers: the episode of maximum
     seed-mean reward (gold star; the paper's "maximum reward at the 654th episode") and, per seed, the episode at which
-    its smoothed curve covers 95 % of its rise (``risjam.figures.data.convergence_stats``; grey ticks on the
+    its smoothed curve covers 95 % of its rise (``risjam.stats.statistics.convergence_stats``; grey ticks on the
     x axis); the panel's note gives both statistics' spread over seeds.  A system absent from ``train`` keeps its
     panel, labelled "no data".
     """
@@ -98,17 +99,13 @@ def _spread_note(peaks: np.ndarray, conv: np.ndarray) -> str:
     return f"max reward at episode {spread(peaks)}\nconverged (95 % of rise) at episode {spread(conv)}"
 
 
-#: the collapse rule's window and level (``collapsed_seeds`` of the claims module), drawn for reference
-_COLLAPSE_WINDOW, _COLLAPSE_LEVEL = 100, 0.5
-
-
 def fig_saturation(train: pd.DataFrame) -> Figure:
     """Actor saturation over training, from train.csv's ``saturation`` column (not a figure of the paper).
 
     One panel per system with recorded saturation: each seed's trailing mean over the last 100 episodes of the
     fraction of action components with |mu(s)| >= 0.99 (thin, system colour), their mean over seeds (thick black),
     and the collapse rule's level 0.5 (dotted; a seed at or above it over its last 100 episodes is named collapsed by
-    ``collapsed_seeds`` of the claims module).  Raises RisjamError when no row has the column recorded (a
+    ``stats.measures.collapsed_seeds``).  Raises RisjamError when no row has the column recorded (a
     train.csv written before it), so that ``risjam plot`` skips the figure with a notice.
     """
     from risjam.errors import RisjamError
@@ -130,11 +127,11 @@ def fig_saturation(train: pd.DataFrame) -> Figure:
             sub = rows_of(train, key)
             wide = sub.pivot(index="seed", columns="episode", values="saturation").sort_index(axis=1)
             episodes = wide.columns.to_numpy()
-            trailing = wide.T.rolling(_COLLAPSE_WINDOW, min_periods=1).mean().T.to_numpy(float)  # (S, E)
+            trailing = wide.T.rolling(COLLAPSE_WINDOW, min_periods=1).mean().T.to_numpy(float)  # (S, E)
             for row in trailing:
                 ax.plot(episodes, row, color=sty.color, lw=0.7, alpha=0.8)
             ax.plot(episodes, np.nanmean(trailing, axis=0), color="k", lw=1.3)
-            ax.axhline(_COLLAPSE_LEVEL, color="0.4", lw=0.8, ls=":")
+            ax.axhline(COLLAPSE_SATURATION, color="0.4", lw=0.8, ls=":")
             ax.set_ylim(-0.03, 1.03)
             ax.set_title(sty.label)
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))

@@ -1,0 +1,161 @@
+"""``risjam compare``: your runs against every system of a results directory, by the REPORT's verdict rule.
+
+For each system A of the given runs, each system B of ``--results`` (the committed reproduction), each metric and each
+mission duration T both were tested at: the difference A - B of the means over training seeds of the per-seed mean
+test metric at the nominal jammer, its 95 % two-stage bootstrap CI (seeds, then test episodes), P(A better) and the
+verdict -- the statistics of the REPORT (``measures.system_scores``, ``measures.test_term``,
+``statistics.contrast_stats``, ``statistics.verdict``), so a user's agent is judged exactly as the paper's systems are in the REPORT.
+
+Better direction per metric: ``mean_rate`` higher, ``final_distance`` lower, ``reached`` (the fraction of test
+episodes ending within the goal radius, 0-1) higher.  Verdict: **Better** when the CI excludes 0 in that direction,
+**Worse** when it excludes 0 the other way, **Inconclusive** otherwise -- always when a learned side has a single
+training seed (its CI over seeds is unbounded).  A run whose ``config.json`` says ``"learned": false`` (a scripted
+policy) has no training randomness: only its episodes are resampled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from risjam.errors import RisjamError
+from risjam.stats.measures import system_scores, test_term
+from risjam.stats.statistics import N_BOOT, contrast_stats, verdict
+from risjam.storage.schema import COMPARE, write_table
+
+#: metric -> +1 if higher is better, -1 if lower is better
+DIRECTIONS = {"mean_rate": +1, "final_distance": -1, "reached": +1}
+WORDS = ("Better", "Worse", "Inconclusive")
+RULE = ("Verdict rule (as in the REPORT): **Better** only when the 95 % bootstrap CI of A - B (over training seeds, "
+        "then test episodes) excludes 0 in the metric's better direction (rate: higher, finishing distance: lower, "
+        "goal reached: higher); **Worse** when it excludes 0 the other way; **Inconclusive** otherwise -- in "
+        "particular whenever a learned system has a single training seed.")
+
+
+def _nominal(test: pd.DataFrame) -> pd.DataFrame:
+    return test[test["nominal"].to_numpy(bool)]
+
+
+def _run_scores(run: Path, n_boot: int) -> dict:
+    """The scores of the systems of one run directory (its ``learned`` flag from config.json applied)."""
+    from risjam.storage.gather import gather, tables
+
+    runs = gather([run])
+    if not runs:
+        raise RisjamError(f"--run {run}: not a run directory")
+    tabs = tables(runs)
+    if "test_episodes" not in tabs:
+        raise RisjamError(f"--run {run}: no test yet (run `risjam test --run {run}` or `risjam.evaluate`)")
+    scores = system_scores(_nominal(tabs["test_episodes"]), n_boot)
+    learned = runs[0].config.get("learned")
+    if learned is not None:
+        scores = {k: dataclasses.replace(s, learned=bool(learned)) for k, s in scores.items()}
+    return scores
+
+
+def compare(runs: Sequence[str | os.PathLike], results: str | os.PathLike = "results",
+            metrics: Sequence[str] = tuple(DIRECTIONS), durations: Sequence[float] | None = None,
+            n_boot: int = N_BOOT) -> pd.DataFrame:
+    """The :data:`risjam.storage.schema.COMPARE` table of ``runs`` against every system of ``results`` (see the module)."""
+    from risjam.storage.gather import load
+
+    bad = [m for m in metrics if m not in DIRECTIONS]
+    if bad or not metrics:
+        raise RisjamError(f"--metric {','.join(metrics)}: choose from {', '.join(DIRECTIONS)}")
+    if not runs:
+        raise RisjamError("compare needs at least one --run DIR")
+    if not Path(results).is_dir():
+        raise RisjamError(f"--results {results}: no such directory")
+    ref_tabs = load([results])
+    if "test_episodes" not in ref_tabs:
+        raise RisjamError(f"--results {results}: no test_episodes table to compare against")
+    refs = system_scores(_nominal(ref_tabs["test_episodes"]), n_boot)
+    rows = []
+    for run in map(Path, runs):
+        for name_a, a in _run_scores(run, n_boot).items():
+            for name_b, b in refs.items():
+                common = sorted(set(np.round(a.durations, 9)) & set(np.round(b.durations, 9)))
+                if durations is not None:
+                    common = [t for t in common if np.isclose(t, durations).any()]
+                for metric in metrics:
+                    d = DIRECTIONS[metric]
+                    for t in common:
+                        ta, tb = test_term(a, metric, t, [t]), test_term(b, metric, t, [t])
+                        st = contrast_stats([ta], [tb], d, f"compare-{name_a}-{name_b}-{metric}-{t:g}")
+                        ja = int(np.nonzero(np.isclose(a.durations, t))[0][0])
+                        jb = int(np.nonzero(np.isclose(b.durations, t))[0][0])
+                        rows.append({"system_a": name_a, "run": str(run), "system_b": name_b, "metric": metric,
+                                     "duration_s": float(t), "seeds_a": ta.point.size, "seeds_b": tb.point.size,
+                                     "episodes_a": int(a.episodes[:, ja].min()),
+                                     "episodes_b": int(b.episodes[:, jb].min()),
+                                     "mean_a": st["mean_a"], "mean_b": st["mean_b"], "diff": st["diff"],
+                                     "ci_lo": st["ci_lo"], "ci_hi": st["ci_hi"], "p_better": st["p_improve"],
+                                     "verdict": verdict(st["ci_lo"], st["ci_hi"], d, WORDS)})
+    if not rows:
+        raise RisjamError(f"no mission duration T tested both by {', '.join(map(str, runs))} and by {results}")
+    return pd.DataFrame(rows, columns=list(COMPARE.columns))
+
+
+def _num(v: float, digits: int = 3) -> str:
+    return "inf" if v == np.inf else "-inf" if v == -np.inf else f"{v:.{digits}f}"
+
+
+_NAMES = {"mean_rate": "rate (bit/s/Hz)", "final_distance": "finishing distance (m)", "reached": "goal reached (0-1)"}
+
+
+def to_markdown(df: pd.DataFrame) -> str:
+    """One markdown table per metric, then the verdict rule."""
+    from risjam.stats.markdown import table
+
+    blocks = []
+    for metric in (m for m in DIRECTIONS if m in set(df.metric)):
+        sub = df[df.metric == metric]
+        head = ["A", "B", "T (s)", "seeds A/B", "episodes A/B", "mean A", "mean B", "A - B", "95 % CI", "P(A better)",
+                "verdict"]
+        body = [(r.system_a, r.system_b, f"{r.duration_s:g}", f"{r.seeds_a}/{r.seeds_b}",
+                 f"{r.episodes_a}/{r.episodes_b}", _num(r.mean_a), _num(r.mean_b), _num(r.diff),
+                 f"[{_num(r.ci_lo)}, {_num(r.ci_hi)}]", f"{r.p_better:.2f}", r.verdict)
+                for r in sub.itertuples()]
+        blocks.append(f"**{_NAMES[metric]}** ({'higher' if DIRECTIONS[metric] > 0 else 'lower'} is better)\n\n"
+                      + table(head, body))
+    return "\n\n".join(blocks) + "\n\n" + RULE + "\n"
+
+
+def write(df: pd.DataFrame, out_dir: str | os.PathLike) -> tuple[Path, Path]:
+    """``out_dir/compare.csv`` (schema :data:`risjam.storage.schema.COMPARE`) and ``out_dir/compare.md``, atomically."""
+    from risjam.storage.atomic import atomic_write_text
+
+    out = Path(out_dir)
+    csv = write_table(df, out / "compare.csv", COMPARE)
+    md = out / "compare.md"
+    atomic_write_text(md, to_markdown(df))
+    return csv, md
+
+
+def summary_text(df: pd.DataFrame) -> str:
+    """A plain-text version for the terminal: per metric, one line per (A, B, T)."""
+    lines = []
+    for metric in (m for m in DIRECTIONS if m in set(df.metric)):
+        sub = df[df.metric == metric]
+        lines.append(f"{_NAMES[metric]} ({'higher' if DIRECTIONS[metric] > 0 else 'lower'} is better): A - B, "
+                     "95 % CI, P(A better)")
+        w_a, w_b = max(map(len, sub.system_a)), max(map(len, sub.system_b))
+        lines += [f"  {r.system_a:<{w_a}}  vs {r.system_b:<{w_b}}  T={r.duration_s:<4g} {_num(r.diff):>8}  "
+                  f"[{_num(r.ci_lo)}, {_num(r.ci_hi)}]  P={r.p_better:.2f}  {r.verdict}" for r in sub.itertuples()]
+    return "\n".join(lines)
+
+
+def run_compare(runs: Sequence[str | os.PathLike], results: str | os.PathLike, out_dir: str | os.PathLike | None,
+                metrics: Sequence[str] = tuple(DIRECTIONS), durations: Sequence[float] | None = None,
+                echo: Callable[[str], None] = print) -> tuple[Path, Path]:
+    """``risjam compare``: :func:`compare`, print it, write it to ``out_dir`` (default: the first run directory)."""
+    df = compare(runs, results, metrics, durations)
+    echo(summary_text(df))
+    paths = write(df, Path(out_dir) if out_dir is not None else Path(runs[0]))
+    echo(f"wrote {paths[0]}, {paths[1]}")
+    return paths

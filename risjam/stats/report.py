@@ -1,0 +1,217 @@
+"""The REPORT's generated section and the claims' files: ``claims.csv``, ``goal_reach.csv``, ``optimality_gap.csv``,
+``convergence.csv``, the ``findings_*.csv`` and ``claims.md`` (:func:`write`), the Markdown of the verdict and measured
+tables, and the splice of that block between the two markers of ``results/REPORT.md`` (:func:`splice_report`).
+
+``python -m risjam.stats.report [--results DIR] [--out DIR] [--report results/REPORT.md]``; the old path
+``python -m risjam.experiments.claims`` that committed REPORTs quote is an alias of this module (``risjam.compat``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import pandas as pd
+
+from risjam.stats import findings as fd
+from risjam.stats.claims import VERDICT_RULE, compute
+from risjam.stats.markdown import interval, markdown_table, number, table
+from risjam.stats.measures import PAPER_MAX_EPISODE, PLANNER_SYSTEM, measure
+from risjam.stats.statistics import N_BOOT, is_learned, system_label
+
+
+def to_markdown(tables: dict[str, pd.DataFrame]) -> str:
+    parts = []
+    for name, df in tables.items():
+        if df.empty:
+            continue
+        cols = [c for c in df.columns if c not in ("algo", "n_elements")]
+        parts.append(f"### {name}\n\n" + markdown_table(df[cols]))
+    return "\n\n".join(parts) + "\n"
+
+
+def _iqm_note(r) -> str:
+    same = abs(r.iqm_diff - r["diff"]) <= 1e-9 * max(1.0, abs(r["diff"]))
+    return "= mean" if same else number(r.iqm_diff)
+
+
+def claims_markdown(out: dict[str, object]) -> str:
+    """The verdict tables as Markdown (rule first), from :func:`compute`'s output."""
+    claims: pd.DataFrame = out["claims"]  # type: ignore[assignment]
+    parts = [VERDICT_RULE, "Scores are per training seed: the mean over the test episodes at the nominal jammer (or "
+             "its OLS slope over T, per second; or a training-curve statistic); A − B is the difference of the means "
+             "over seeds; P(A better) counts seed pairs in the paper's direction (ties ½); the IQM column shows the "
+             "interquartile-mean difference where it differs from the mean's."]
+    head = ["claim", "paper says", "A", "B", "metric", "seeds A/B", "A − B", "95 % CI", "P(A better)", "IQM A − B",
+            "verdict"]
+    for group, title in (("paper", "### Claims of Sec. V"), ("reference", "### Learned systems vs the co-phased "
+                                                                         "straight reference")):
+        sub = claims[claims.group == group]
+        if sub.empty:
+            continue
+        rows = [[r.claim_id, f"{r.statement} ({r.figure})", r.system_a, r.system_b,
+                 f"{r.metric}, {r.duration} (A {r.paper_direction} B)", f"{r.seeds_a}/{r.seeds_b}", number(r["diff"]),
+                 interval(r.ci_lo, r.ci_hi), f"{r.p_improve:.2f}", _iqm_note(r), f"**{r.verdict}**"]
+                for _, r in sub.iterrows()]
+        if group == "reference":  # one statement for all: drop the column
+            rows = [r[:1] + r[2:] for r in rows]
+        counts = sub.verdict.value_counts().to_dict()
+        cols = head if group == "paper" else head[:1] + head[2:]
+        parts.append(f"{title}\n\n" + table(cols, rows) + "\n\nCounts: " +
+                     ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+    skipped = out.get("skipped") or []
+    if skipped:
+        missing = sorted({s for _, why in skipped if why.startswith("no data for ")
+                          for s in why.removeprefix("no data for ").split(", ")})
+        other = [f"`{c.claim_id}` ({why})" for c, why in skipped if not why.startswith("no data for ")]
+        parts.append(f"Not evaluated: {len(skipped)} claims"
+                     + (f"; systems without data: {', '.join(missing)}" if missing else "")
+                     + (f"; {'; '.join(other)}" if other else "") + ".")
+    reach: pd.DataFrame = out["goal_reach"]  # type: ignore[assignment]
+    if not reach.empty:
+        rows = [[r.system, r.seeds, r.episodes, f"{r.reached:.3f}", interval(r.ci_lo, r.ci_hi) if r.seeds > 1 or
+                 not is_learned(r.algo) else "unbounded (1 seed)", f"{r.seed_min:.3f}–{r.seed_max:.3f}"]
+                for r in reach.itertuples(index=False)]
+        t = reach.duration_s.iloc[0]
+        parts.append(f"### Which systems respect (1b): test episodes ending within the goal radius at T = {t:g} s\n\n"
+                     + table(["system", "seeds", "episodes/seed", "fraction reached", "95 % CI", "per-seed range"],
+                              rows))
+    gap: pd.DataFrame = out.get("optimality_gap", pd.DataFrame())  # type: ignore[assignment]
+    if not gap.empty:
+        rows = [[r.system, r.seeds, f"{r.rate:.3f}", f"{r.fraction:.3f}", interval(r.ci_lo, r.ci_hi),
+                 f"{r.seed_min:.3f}–{r.seed_max:.3f}", f"{r.reached:.3f}"] for r in gap.itertuples(index=False)]
+        t, ref = gap.duration_s.iloc[0], gap.planner_rate.iloc[0]
+        parts.append(f"### Optimality gap: rate at T = {t:g} s as a fraction of Baseline 3's ({PLANNER_SYSTEM}, "
+                     f"{ref:.3f} bit/s/Hz)\n\nfraction: ratio of the means over seeds and test episodes; 95 % CI: "
+                     "two-stage bootstrap (seeds, then the test episodes paired with the planner's); per-seed range: "
+                     "each seed's rate over the planner's; reached: the fraction of test episodes ending within the "
+                     "goal radius (1b).\n\n"
+                     + table(["system", "seeds", "rate", "fraction of Baseline 3", "95 % CI", "per-seed range",
+                              "reached (1b)"], rows))
+    conv: pd.DataFrame = out["convergence"]  # type: ignore[assignment]
+    if not conv.empty:
+        rows = []
+        for (algo, n), g in conv.groupby(["algo", "n_elements"], sort=False):
+            label = system_label(algo, n)
+            mx, c95 = g.max_reward_episode, g.conv95_episode
+            sd = lambda x: f" ± {x.std(ddof=1):.0f}" if len(x) > 1 else ""  # noqa: E731
+            rows.append([label, len(g), int(g.episodes.iloc[0]), int(g.window.iloc[0]),
+                         f"{mx.median():.0f} [{mx.min()}–{mx.max()}]", PAPER_MAX_EPISODE.get(label, "–"),
+                         f"{c95.median():.0f} [{c95.min()}–{c95.max()}]; {c95.mean():.0f}{sd(c95)}",
+                         f"{g.final_level.mean():.1f}{sd(g.final_level)}",
+                         int((g.final_level <= g.initial_level).sum())])
+        parts.append("### Convergence per seed (Fig 4)\n\nmax-reward episode: the paper's statistic (episode of the "
+                     "largest per-episode reward), median [range] over seeds; 95 %-rise episode: first episode at which "
+                     "the trailing mean over w episodes has covered 95 % of the rise from its first-w to its last-w "
+                     "level, median [range]; mean ± sd over seeds (Fig 4's panels give the medians); "
+                     "final level: mean reward of the last w episodes; "
+                     "no rise: seeds whose last-w level is not above their first-w level (their 95 %-rise episode "
+                     "is w by definition). A curve that peaks and collapses reaches 95 % of its (low) final level "
+                     "early: read the 95 %-rise episode together with the final level.\n\n" +
+                     table(["system", "seeds", "episodes", "w", "max-reward episode", "paper", "95 %-rise episode",
+                             "final level", "no rise"], rows))
+    return "\n\n".join(parts) + "\n"
+
+
+def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = N_BOOT,
+          report: str | Path | None = None) -> dict[str, Path]:
+    """Compute every verdict of ``results`` and write claims.csv, goal_reach.csv, optimality_gap.csv, convergence.csv,
+    the findings_*.csv of the beyond experiments that were run (``risjam.stats.findings``) and claims.md; with
+    ``report``, also rewrite that report's generated section (:func:`splice_report`) from the same tables."""
+    from risjam.storage.atomic import atomic_write_text
+    from risjam.storage.schema import CLAIMS, CONVERGENCE, GOAL_REACH, OPTIMALITY_GAP, write_table
+
+    results = Path(results)
+    out_dir = Path(out_dir) if out_dir is not None else results
+    tables = compute(results, n_boot)
+    paths = {
+        "claims": write_table(tables["claims"], out_dir / "claims.csv", CLAIMS),
+        "goal_reach": write_table(tables["goal_reach"], out_dir / "goal_reach.csv", GOAL_REACH),
+        "optimality_gap": write_table(tables["optimality_gap"], out_dir / "optimality_gap.csv", OPTIMALITY_GAP),
+        "convergence": write_table(tables["convergence"], out_dir / "convergence.csv", CONVERGENCE),
+    }
+    from risjam.storage.schema import FINDINGS_TABLES
+
+    findings = fd.compute(results, n_boot)
+    for name, df in findings.items():  # only for the beyond experiments that were run
+        if df is not None:
+            paths[name] = write_table(df, out_dir / f"{name}.csv", FINDINGS_TABLES[name])
+    md = out_dir / "claims.md"
+    atomic_write_text(md, claims_markdown(tables))
+    paths["markdown"] = md
+    if report is not None:
+        paths["report"] = splice_report(report, report_block(results, n_boot, tables, findings))
+    return paths
+
+
+#: the generated part of a report: everything between these two lines is :func:`report_block`'s output
+#: (its text is part of every committed REPORT, so it keeps the module path of its time, an alias: risjam.compat)
+REPORT_BEGIN = "<!-- generated from the CSVs by `python -m risjam.experiments.claims --report`: do not edit below -->"
+REPORT_END = "<!-- end of the generated tables -->"
+
+
+def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, object] | None = None,
+                 findings: dict[str, pd.DataFrame | None] | None = None) -> str:
+    """The generated part of ``REPORT.md``: the verdict tables (:func:`claims_markdown`), the beyond-the-paper
+    findings (``findings.tables_markdown``; a "not run" line per absent ``beyond_*.csv``) and the measured tables
+    (:func:`to_markdown`), computed from the CSVs of ``results`` (``tables`` / ``findings``: :func:`compute`'s and
+    ``findings.compute``'s output, if done already)."""
+    verdicts = claims_markdown(tables if tables is not None else compute(results, n_boot))
+    beyond = fd.tables_markdown(findings if findings is not None else fd.compute(results, n_boot))
+    return (verdicts + "\n## Beyond the paper\n\n" + beyond
+            + "\n## Measured tables\n\n" + to_markdown(measure(results)))
+
+
+def splice_report(report: str | Path, block: str) -> Path:
+    """Replace the text between :data:`REPORT_BEGIN` and :data:`REPORT_END` in ``report`` by ``block`` (atomic; the
+    hand-written rest is kept).  A report without both markers, in that order, is a RisjamError and is not touched."""
+    from risjam.storage.atomic import atomic_write_text
+    from risjam.errors import RisjamError
+
+    report = Path(report)
+    try:
+        text = report.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise RisjamError(f"cannot read report {report}: {exc.strerror or exc}") from None
+    head, sep, rest = text.partition(REPORT_BEGIN + "\n")
+    _, sep2, tail = rest.partition(REPORT_END)
+    if not sep or not sep2:
+        raise RisjamError(f"{report} has no generated section: it needs the line {REPORT_BEGIN!r} and, after it, "
+                          f"{REPORT_END!r}")
+    atomic_write_text(report, head + sep + "\n" + block.strip("\n") + "\n\n" + REPORT_END + tail)
+    return report
+
+
+def generated_section(report: str | Path) -> str:
+    """The generated text of a report as :func:`splice_report` wrote it (for checking it against the CSVs)."""
+    text = Path(report).read_text(encoding="utf-8")
+    return text.partition(REPORT_BEGIN + "\n")[2].partition(REPORT_END)[0].strip("\n")
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m risjam.stats.report", description=__doc__.split("\n")[0])
+    parser.add_argument("results_pos", nargs="?", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--results", default=None, help="results directory with the tidy CSVs (default: results)")
+    parser.add_argument("--out", default=None, help="where to write claims.csv, goal_reach.csv, optimality_gap.csv, "
+                        "convergence.csv, findings_*.csv, claims.md (default: the results directory)")
+    parser.add_argument("--tables", action="store_true", help="also print the descriptive tables (per T, trends...)")
+    parser.add_argument("--report", default=None, help="also rewrite the generated section of this report (e.g. "
+                        "results/REPORT.md) with the verdict and measured tables")
+    args = parser.parse_args(argv)
+    results = Path(args.results or args.results_pos or "results")
+    from risjam.errors import RisjamError
+
+    try:
+        paths = write(results, args.out, report=args.report)
+    except RisjamError as exc:
+        print(f"risjam: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    print(paths["markdown"].read_text())
+    if args.tables:
+        print(to_markdown(measure(results)))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,230 @@
+"""The estimators that the claims, the findings, the comparison and the figures share, on per-seed scores.
+
+Percentile bootstraps with a fixed seed (:data:`BOOT_SEED`), two-stage over training seeds then (paired) test
+episodes (:func:`contrast_stats`, :func:`bootstrap_side`, :func:`episode_counts`); P(A better) (:func:`p_contrast`,
+:func:`prob_improvement`); the IQM; the verdict rule (:func:`verdict`); the convergence statistics of a training
+curve (:func:`convergence_stats`); the collapse rule's constants; the crossover of a curve with a level.  The
+rationale of each choice (why the seed is the unit, why not rliable, the coverage with few seeds) is in
+:mod:`risjam.stats.claims`.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+BOOT_SEED = 20240607
+N_BOOT = 2000
+CI_LEVEL = 0.95
+#: the collapse rule of ``measures.collapsed_seeds``: mean ``saturation`` over a seed's last 100 episodes >= 0.5
+COLLAPSE_WINDOW, COLLAPSE_SATURATION = 100, 0.5
+#: the CSI-free systems (Fig. 12's horizontal references, the findings' CSI crossover): they need no CSI of the
+#: jammer's links (TD3 learns the phases from the SINR; the co-phased straight flight aligns the BS path only)
+CSI_FREE_ALGOS = ("td3", "straight-cophase")
+NOMINAL_T = 30.0
+_ATOL = 1e-6  # seconds: float keys from CSV compare with a tolerance
+
+
+def system_label(algo: str, n: int) -> str:
+    return f"{algo} N={n}"
+
+
+def is_learned(algo: str) -> bool:
+    from risjam.systems.registry import NON_LEARNED
+
+    return algo not in NON_LEARNED
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    rx, ry = pd.Series(x).rank().to_numpy(), pd.Series(y).rank().to_numpy()
+    if np.std(rx) == 0 or np.std(ry) == 0:
+        return float("nan")
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def ols_slope(y: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """OLS slope of y (..., D) on t (D,)."""
+    tc = t - t.mean()
+    return np.sum((y - y.mean(axis=-1, keepdims=True)) * tc, axis=-1) / np.sum(tc * tc)
+
+
+
+def prob_improvement(a: Sequence[float], b: Sequence[float]) -> float:
+    """P(X > Y) + P(X = Y)/2 for X uniform over ``a`` and Y over ``b`` (all pairs)."""
+    a, b = np.asarray(a, float)[:, None], np.asarray(b, float)[None, :]
+    return float(np.mean((a > b) + 0.5 * (a == b)))
+
+
+def iqm(x: Sequence[float]) -> float:
+    """Interquartile mean: drop int(n/4) values at each end of the sorted sample and average the rest (the same as
+    ``scipy.stats.trim_mean(x, 0.25)``, rliable's IQM)."""
+    v = np.sort(np.asarray(x, float))
+    k = int(0.25 * v.size)
+    return float(v[k:v.size - k].mean())
+
+
+def percentile_ci(replicates: np.ndarray, level: float = CI_LEVEL) -> tuple[float, float]:
+    a = (1 - level) / 2
+    lo, hi = np.quantile(replicates, [a, 1 - a])
+    return float(lo), float(hi)
+
+
+@dataclass(frozen=True)
+class Term:
+    """One system's per-seed scores in a contrast: ``point`` (S,) and stage-2 (episode) replicates (n_boot, S)."""
+
+    system: str
+    weight: float
+    point: np.ndarray
+    replicates: np.ndarray
+    learned: bool
+
+
+def contrast_stats(side_a: Sequence[Term], side_b: Sequence[Term], direction: int, key: str,
+                   n_boot: int | None = None) -> dict[str, float]:
+    """Difference (A - B), its two-stage bootstrap CI, IQM difference and P(A better than B) for a linear contrast.
+
+    A side's value is sum_k w_k mean_seeds(score_k).  Stage 1 draws every learned term's seeds with replacement
+    (a learned term with one seed makes the CI unbounded); stage 2 is in the terms' replicates.  ``direction``: +1 if
+    the paper says A > B, -1 if A < B; ``key`` seeds the stage-1 generator.
+    """
+    terms = [*side_a, *[Term(t.system, -t.weight, t.point, t.replicates, t.learned) for t in side_b]]
+    n_boot = n_boot or min(t.replicates.shape[0] for t in terms)
+    rng = np.random.default_rng([BOOT_SEED, zlib.crc32(key.encode())])
+    boot = bootstrap_side(terms, n_boot, rng)
+    lo, hi = (-np.inf, np.inf) if boot is None else percentile_ci(boot)
+    value = lambda side, f: float(sum(t.weight * f(t.point) for t in side))  # noqa: E731
+    mean_a, mean_b = value(side_a, np.mean), value(side_b, np.mean)
+    iqm_a, iqm_b = value(side_a, iqm), value(side_b, iqm)
+    return {"mean_a": mean_a, "mean_b": mean_b, "diff": mean_a - mean_b, "ci_lo": lo, "ci_hi": hi,
+            "iqm_a": iqm_a, "iqm_b": iqm_b, "iqm_diff": iqm_a - iqm_b,
+            "p_improve": p_contrast(terms, direction)}
+
+
+def bootstrap_side(terms: Sequence[Term], n_boot: int, rng: np.random.Generator) -> np.ndarray | None:
+    """Two-stage bootstrap replicates (n_boot,) of sum_k w_k mean_seeds(score_k); None when a learned term has a
+    single seed (its spread over seeds is unknown: the CI is unbounded).  Stage 1 draws each learned term's seeds
+    with replacement from ``rng``; stage 2 is in the terms' (paired) episode replicates."""
+    boot = np.zeros(n_boot)
+    for t in terms:
+        s = t.point.size
+        reps = t.replicates[:n_boot]
+        if t.learned and s < 2:
+            return None
+        if t.learned:
+            pick = rng.integers(0, s, size=(n_boot, s))
+            boot += t.weight * np.take_along_axis(reps, pick, axis=1).mean(axis=1)
+        else:
+            boot += t.weight * reps.mean(axis=1)
+    return boot
+
+
+def p_contrast(terms: Sequence[Term], direction: int, max_combos: int = 200_000) -> float:
+    """P(direction * sum_k w_k X_k > 0) + ties/2, X_k uniform over term k's seed scores, by explicit enumeration."""
+    sizes = [t.point.size for t in terms]
+    if int(np.prod(sizes)) > max_combos:  # pragma: no cover - many seeds: Monte Carlo over combinations
+        rng = np.random.default_rng(BOOT_SEED)
+        total = sum(t.weight * t.point[rng.integers(0, t.point.size, max_combos)] for t in terms)
+    else:
+        total = np.zeros(sizes)
+        for k, t in enumerate(terms):
+            shape = [1] * len(terms)
+            shape[k] = t.point.size
+            total = total + t.weight * t.point.reshape(shape)
+    total = direction * np.asarray(total, float).ravel()
+    scale = max(1.0, float(np.max(np.abs(total))) if total.size else 1.0)
+    tie = np.abs(total) <= 1e-12 * scale
+    return float(np.mean((total > 0) & ~tie) + 0.5 * np.mean(tie))
+
+
+def verdict(lo: float, hi: float, direction: int, words: tuple[str, str, str] = ("Reproduced", "Contradicted",
+                                                                                    "Inconclusive")) -> str:
+    """The verdict rule on a CI [lo, hi] of A - B with the paper's ``direction`` (+1: A > B, -1: A < B)."""
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return words[2]
+    a, b = sorted((direction * lo, direction * hi))
+    if a > 0:
+        return words[0]
+    if b < 0:
+        return words[1]
+    return words[2]
+
+
+def episode_counts(duration: float, n_episodes: int, n_boot: int) -> np.ndarray:
+    """Resampling counts (n_boot, E) of the test episodes at T; shared by every system and seed (paired bootstrap)."""
+    rng = np.random.default_rng([BOOT_SEED, int(round(duration * 1e6)), n_episodes])
+    idx = rng.integers(0, n_episodes, size=(n_boot, n_episodes))
+    counts = np.zeros((n_boot, n_episodes))
+    np.add.at(counts, (np.arange(n_boot)[:, None], idx), 1.0)
+    return counts
+
+
+
+# ----------------------------------------------------------------------------------------- convergence statistics
+CONVERGENCE_FRACTION = 0.95
+MAX_WINDOW = 100
+
+
+def smoothing_window(episodes: int) -> int:
+    """Window w of the convergence statistics: a tenth of the training, at most 100 episodes (the paper's 3000-episode
+    runs: w = 100), at least 1."""
+    return int(max(1, min(MAX_WINDOW, episodes // 10)))
+
+
+def trailing_mean(rewards: np.ndarray, window: int) -> np.ndarray:
+    """s_i = mean of r_{i-w+1..i} (the first w-1 episodes: the mean of those so far), along the last axis."""
+    r = np.asarray(rewards, dtype=float)
+    c = np.concatenate([np.zeros(r.shape[:-1] + (1,)), np.cumsum(r, axis=-1)], axis=-1)
+    i = np.arange(1, r.shape[-1] + 1)
+    lo = np.maximum(i - window, 0)
+    return (c[..., i] - c[..., lo]) / (i - lo)
+
+
+def convergence_stats(episodes: np.ndarray, rewards: np.ndarray) -> dict[str, float | int]:
+    """Convergence statistics of one seed's training curve (``episodes`` ascending, ``rewards`` per episode).
+
+    * ``max_reward_episode``: the episode of maximum per-episode reward (the statistic the paper quotes, "maximum
+      reward at the 654th episode"); it lands on one noisy episode and is not robust.
+    * ``conv95_episode``: the first episode i >= w at which the smoothed curve s_i (trailing mean over
+      w = :func:`smoothing_window` episodes) has covered 95 % of the rise from its initial level I = s_w (mean of the
+      first w episodes) to its final level F = s_E (mean of the last w episodes): s_i >= I + 0.95 (F - I).  Offset- and
+      scale-free (rewards may be negative); a curve that never rises above its start (F <= I) has converged at w.
+    """
+    ep = np.asarray(episodes)
+    r = np.asarray(rewards, dtype=float)
+    w = smoothing_window(r.size)
+    s = trailing_mean(r, w)
+    initial, final = float(s[w - 1]), float(s[-1])
+    threshold = initial + CONVERGENCE_FRACTION * (final - initial)
+    hit = np.nonzero(s[w - 1:] >= threshold - 1e-12 * max(1.0, abs(threshold)))[0]
+    k = int(np.argmax(r))
+    return {"episodes": int(r.size), "window": w, "max_reward_episode": int(ep[k]), "max_reward": float(r[k]),
+            "conv95_episode": int(ep[w - 1 + hit[0]]), "initial_level": initial, "final_level": final}
+
+
+# -------------------------------------------------------------------------------------------------- curves and T
+def pick_duration(df: pd.DataFrame, duration_s: float | None = None) -> float:
+    """``duration_s`` if given, else 30 s when present, else the largest T of ``df``."""
+    if duration_s is not None:
+        return float(duration_s)
+    return NOMINAL_T if np.isclose(df["duration_s"].to_numpy(float), NOMINAL_T, atol=_ATOL).any() else float(df["duration_s"].max())
+
+
+def crossover(x: Sequence[float], y: Sequence[float], level: float) -> float | None:
+    """The first x at which the curve y(x) (sorted by x, linear between points) falls to ``level`` or below: where a
+    constant ``level`` overtakes it.  ``x[0]`` if it is at or below already; None if it never is."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    order = np.argsort(x)
+    x, y = x[order], y[order]
+    if len(x) == 0:
+        return None
+    if y[0] <= level:
+        return float(x[0])
+    for i in range(1, len(x)):
+        if y[i] <= level:
+            return float(x[i - 1] + (y[i - 1] - level) / (y[i - 1] - y[i]) * (x[i] - x[i - 1]))
+    return None

@@ -1,0 +1,613 @@
+"""Columns and dtypes of every tidy (long-format) table risjam writes.
+
+One place for the writers, the readers and the tests.  Each table is a mapping column -> dtype, in column order, plus
+the key columns that identify one row uniquely.  Readers validate with :func:`read_table`, which raises a one-line
+:class:`RisjamError` for a missing file, a missing column, a wrong dtype, NaN or a duplicated key.
+
+The test tables carry ``nominal``: True on rows flown against the scenario's (trained) jammer position, False on the
+robustness rows of other positions (Fig 11), so that a groupby over ``df[df.nominal]`` compares like with like.
+Files written before the column existed still load: :func:`read_table` derives it from ``jammer_x``/``jammer_y`` and
+the scenario's jammer, found in ``landmarks.csv`` beside the file (a gathered results directory) or in the run's
+``config.json`` one level up (``<run>/test*/episodes.csv``).
+
+The ``algo`` column names the *system* (:func:`system_name`): the algorithm (td3, ddpg, baseline1, baseline2,
+baseline3, the references), with ``-b<b>`` appended for a system trained (or run) with b-bit RIS phases (scenario key
+``phase_bits`` = b > 0), e.g. ``td3-b1`` for reproduce-all's ``td3-N20-b1``; so a system trained with quantised
+phases has its own rows beside the continuous one, and ``(algo, n_elements)`` stays the system key of every table.
+The beyond-the-paper tables use the same names (``beyond_phase_bits`` also keeps ``trained_phase_bits``).
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from risjam.storage.atomic import atomic_write_bytes
+from risjam.errors import RisjamError
+
+
+def system_name(algo: str, phase_bits: int = 0) -> str:
+    """The ``algo`` column value of a system: ``algo``, or ``<algo>-b<phase_bits>`` when run with b-bit phases."""
+    return f"{algo}-b{int(phase_bits)}" if int(phase_bits) > 0 else str(algo)
+
+
+@dataclass(frozen=True)
+class Table:
+    name: str
+    columns: dict[str, str]  # column -> pandas dtype ("int64", "float64", "string")
+    key: tuple[str, ...]
+    doc: str
+    #: float columns added after files of the table were committed: a file without one still reads (the column is
+    #: filled with NaN, "not recorded"), and NaN is allowed in them; writers of this version always fill them
+    optional: tuple[str, ...] = ()
+
+
+TRAIN = Table(
+    "train",
+    {
+        "algo": "string",  # the system (system_name): td3 | ddpg | baseline1 | baseline2 | td3-b1 (1-bit phases)
+        "n_elements": "int64",  # RIS elements N (0 for Baseline 1: no RIS)
+        "seed": "int64",
+        "episode": "int64",  # 1-based training episode
+        "episode_reward": "float64",  # sum over the episode of r_t, eq. (eq-reward)
+        "mean_rate": "float64",  # mean of R_U^t over the episode, bit/s/Hz
+        "final_distance": "float64",  # ‖q_T − q_F‖ at the end of the episode, m
+        "steps": "int64",  # slots in the episode
+        # collapse diagnostics, optional (NaN when read from a file written before them, e.g. the committed results);
+        # saturation counts |mu| >= 0.99, i.e. pre-tanh |x| >= 2.65, of the noise-free actor output, in warm-up too
+        "saturation": "float64",  # fraction of the episode's (slot, action component) with abs(mu(s)) >= 0.99, in [0, 1]
+        "closest_ris_m": "float64",  # closest approach to the RIS: min over slots t = 1..T_w of ‖q_t − q_R‖, m
+    },
+    ("algo", "n_elements", "seed", "episode"),
+    "One row per (system, seed, training episode).",
+    optional=("saturation", "closest_ris_m"),
+)
+
+TEST_EPISODES = Table(
+    "test_episodes",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",  # training seed of the policy
+        "duration_s": "float64",  # mission duration T
+        "jammer_x": "float64",  # jammer position of the test, m
+        "jammer_y": "float64",
+        "nominal": "bool",  # True iff (jammer_x, jammer_y) is the scenario's (trained) jammer position
+        "episode": "int64",  # 0-based test episode index (fading key (TEST_STREAM, episode), the same for every system)
+        "mean_rate": "float64",  # (1/T_w) sum_t R_U^t, bit/s/Hz
+        "sum_rate": "float64",  # sum_t R_U^t
+        "final_distance": "float64",  # ‖q_{T_w} − q_F‖, m
+        "reached": "int64",  # 1 if final_distance <= the scenario's goal radius
+    },
+    ("algo", "n_elements", "seed", "duration_s", "jammer_x", "jammer_y", "episode"),
+    "One row per (system, seed, mission duration, jammer position, noise-free test episode).",
+)
+
+TEST_STEPS = Table(
+    "test_steps",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",
+        "duration_s": "float64",
+        "jammer_x": "float64",
+        "jammer_y": "float64",
+        "nominal": "bool",  # True iff (jammer_x, jammer_y) is the scenario's (trained) jammer position
+        "episode": "int64",  # 0-based test episode index, as in test_episodes
+        "t": "float64",  # time after the slot, s (slot index * delta)
+        "x": "float64",
+        "y": "float64",
+        "z": "float64",
+        "rate": "float64",  # R_U^t of this slot
+        "distance_to_goal": "float64",
+    },
+    ("algo", "n_elements", "seed", "duration_s", "jammer_x", "jammer_y", "episode", "t"),
+    "Per-slot trajectory of the first few test episodes (the 'trajectory subset').",
+)
+
+LANDMARKS = Table(
+    "landmarks",
+    {"name": "string", "x": "float64", "y": "float64", "z": "float64"},
+    ("name",),
+    "Scenario points for the trajectory plots: start, goal, bs, jammer, ris; ground carries the floor z_min in z.",
+)
+
+SWEEP_METRICS: dict[str, str] = {
+    "point": "string",  # the point's run-directory name, key=value,... ("default": every key at its default)
+    "varied": "string",  # the --vary key this point varies ("none" for the default point and pure --grid points)
+    "algo": "string",
+    "n_elements": "int64",
+    "seed": "int64",  # training seed (one ensemble member)
+    "duration_s": "float64",  # test mission duration T
+    "episodes": "int64",  # test episodes behind the row
+    "mean_rate": "float64",  # mean over the test episodes of (1/T_w) sum_t R_U^t, bit/s/Hz
+    "final_distance": "float64",  # median over the test episodes of ||q_{T_w} - q_F||, m (the ζ calibration statistic)
+    "mean_final_distance": "float64",  # mean of the same, m
+    "reached": "float64",  # fraction of test episodes ending within the goal radius
+    "train_episodes": "int64",  # training episodes per seed
+    "goal_radius_m": "float64",  # the scenario's goal radius (eq. 1b is met when final_distance <= it)
+}
+
+
+def sweep_table(keys: tuple[str, ...] | list[str]) -> Table:
+    """The ``sweep.csv`` of a sweep over ``keys``: one text column per swept key (the value the point used, as given
+    on the command line or recorded in config.json), then :data:`SWEEP_METRICS`; one row per (point, system, seed, T)."""
+    clash = [k for k in keys if k in SWEEP_METRICS]
+    if clash:
+        raise RisjamError(f"sweep keys {clash} collide with sweep.csv's metric columns")
+    return Table("sweep", {**{k: "string" for k in keys}, **SWEEP_METRICS},
+                 ("point", "algo", "n_elements", "seed", "duration_s"),
+                 "One row per (sweep point, system, training seed, test duration).")
+
+
+def read_sweep(path: str | os.PathLike) -> pd.DataFrame:
+    """Read and validate a ``sweep.csv``; its swept keys are the columns before ``point``."""
+    found = table_file(path)
+    if found is None:
+        raise RisjamError(f"missing sweep CSV: {Path(path)}")
+    path = found
+    try:
+        header = list(pd.read_csv(path, nrows=0).columns)
+    except Exception as exc:  # pandas raises many types for corrupt files
+        raise RisjamError(f"corrupt CSV {path}: {exc}") from None
+    if "point" not in header:
+        raise RisjamError(f"{path}: not a sweep table (no 'point' column)")
+    return read_table(path, sweep_table(header[: header.index("point")]))
+
+
+TABLES = {t.name: t for t in (TRAIN, TEST_EPISODES, TEST_STEPS, LANDMARKS)}
+
+
+def _as_bool(col: pd.Series, name: str) -> pd.Series:
+    """A boolean column from bools, 0/1 or the text True/False (``astype(bool)`` would call any text True)."""
+    if col.dtype == bool:
+        return col
+    text = col.astype(str).str.strip().str.lower().map({"true": True, "false": False, "1": True, "0": False,
+                                                         "1.0": True, "0.0": False})
+    if text.isna().any():
+        bad = col[text.isna()].iloc[0]
+        raise ValueError(f"column {name!r} holds {bad!r}, not True/False")
+    return text.astype(bool)
+
+
+def coerce(df: pd.DataFrame, table: Table) -> pd.DataFrame:
+    """Return ``df`` with exactly the table's columns, in order, cast to their dtypes."""
+    missing = [c for c in table.columns if c not in df.columns and c not in table.optional]
+    if missing:
+        raise RisjamError(f"{table.name} table lacks columns {missing}")
+    absent = [c for c in table.optional if c not in df.columns]
+    out = (df.assign(**{c: np.nan for c in absent}) if absent else df)[list(table.columns)].reset_index(drop=True)
+    for c in (c for c, d in table.columns.items() if d == "bool"):
+        out[c] = _as_bool(out[c], c)
+    return out.astype(table.columns)
+
+
+def with_nominal(df: pd.DataFrame, jammer: tuple[float, float]) -> pd.DataFrame:
+    """``df`` (a test table) with ``nominal`` set from its jammer columns: True where they equal ``jammer`` (x, y)."""
+    out = df.copy()
+    out["nominal"] = (np.isclose(out["jammer_x"].to_numpy(float), float(jammer[0]), rtol=0, atol=1e-6)
+                      & np.isclose(out["jammer_y"].to_numpy(float), float(jammer[1]), rtol=0, atol=1e-6))
+    return out
+
+
+def recorded_jammer(path: str | os.PathLike) -> tuple[float, float] | None:
+    """The scenario's jammer (x, y) for a test table at ``path``: from ``landmarks.csv`` beside it, else from the
+    run's ``config.json`` one directory up; None if neither exists."""
+    path = Path(path)
+    marks = path.parent / "landmarks.csv"
+    if has_table(marks):
+        lm = read_table(marks, LANDMARKS)
+        row = lm[lm["name"] == "jammer"]
+        if len(row):
+            return float(row["x"].iloc[0]), float(row["y"].iloc[0])
+    config = path.parent.parent / "config.json"
+    if config.is_file():
+        try:
+            q = json.loads(config.read_text())["scenario"]["q_jammer"]
+            return float(q[0]), float(q[1])
+        except (ValueError, KeyError, TypeError, IndexError) as exc:
+            raise RisjamError(f"corrupt run config {config}: {exc}") from None
+    return None
+
+
+def validate(df: pd.DataFrame, table: Table, where: str = "") -> pd.DataFrame:
+    """Check columns, dtypes, NaN and key uniqueness; return the coerced frame."""
+    where = where or table.name
+    try:
+        out = coerce(df, table)
+    except (ValueError, TypeError) as exc:
+        raise RisjamError(f"{where}: a column has the wrong type ({exc})") from None
+    except RisjamError as exc:
+        raise RisjamError(f"{where}: {exc}") from None
+    nan_cols = [c for c in out.columns if c not in table.optional and out[c].isna().any()]
+    if nan_cols:
+        raise RisjamError(f"{where}: NaN in columns {nan_cols}")
+    if out.duplicated(list(table.key)).any():
+        raise RisjamError(f"{where}: duplicated rows for key {list(table.key)}")
+    return out
+
+
+#: a table whose CSV text is larger than this (bytes) is written gzip-compressed, as ``<name>.csv.gz``: the large
+#: test and training tables of a paper-size run (a repository's size limits), never the small ones of a smoke run
+COMPRESS_ABOVE = 128 * 1024
+GZ = ".gz"
+
+
+def plain_path(path: str | os.PathLike) -> Path:
+    """``X.csv`` for ``X.csv`` or ``X.csv.gz``: the name a table is asked for by."""
+    path = Path(path)
+    return path.with_name(path.name[: -len(GZ)]) if path.name.endswith(GZ) else path
+
+
+def table_file(path: str | os.PathLike) -> Path | None:
+    """The file holding the table ``path`` names (``X.csv`` or ``X.csv.gz``, asked for by either name): the
+    compressed one if it exists, else the plain one; None if neither exists."""
+    plain = plain_path(path)
+    packed = plain.with_name(plain.name + GZ)
+    return next((p for p in (packed, plain) if p.is_file()), None)
+
+
+def has_table(path: str | os.PathLike) -> bool:
+    """Whether the table ``path`` names exists as ``X.csv`` or ``X.csv.gz``."""
+    return table_file(path) is not None
+
+
+def csv_bytes(text: str, compress: bool) -> bytes:
+    """The bytes of a CSV file: ``text``, or gzip of it with no file name and mtime 0 in the header, so the same
+    numbers always give the same bytes (RFC 1952 header: no FNAME, MTIME = 0)."""
+    data = text.encode()
+    return gzip.compress(data, compresslevel=6, mtime=0) if compress else data
+
+
+def read_table(path: str | os.PathLike, table: Table, jammer: tuple[float, float] | None = None) -> pd.DataFrame:
+    """Read and validate one CSV (``X.csv`` or ``X.csv.gz``, asked for by either name); a missing or corrupt file
+    raises :class:`RisjamError`.
+
+    A test table written before the ``nominal`` column existed gets it derived from ``jammer`` (x, y) or, by default,
+    from :func:`recorded_jammer`.
+    """
+    found = table_file(path)
+    if found is None:
+        raise RisjamError(f"missing {table.name} CSV: {Path(path)}")
+    path = found
+    try:
+        df = pd.read_csv(path)
+    except Exception as exc:  # pandas raises many types for corrupt files
+        raise RisjamError(f"corrupt CSV {path}: {exc}") from None
+    if "nominal" in table.columns and "nominal" not in df.columns and {"jammer_x", "jammer_y"} <= set(df.columns):
+        jammer = jammer if jammer is not None else recorded_jammer(path)
+        if jammer is None:
+            raise RisjamError(f"{path}: no 'nominal' column, and no landmarks.csv beside it or run config.json above "
+                              "it to derive it from")
+        df = with_nominal(df, jammer)
+    return validate(df, table, where=str(path))
+
+
+def write_table(df: pd.DataFrame, path: str | os.PathLike, table: Table, compress: bool | None = None) -> Path:
+    """Validate and write atomically (temp file in the same directory, then ``os.replace``); return the file written.
+
+    ``path`` names ``X.csv``; the file is ``X.csv.gz`` (:func:`csv_bytes`) when ``compress``, by default when the CSV
+    text exceeds :data:`COMPRESS_ABOVE`.  The other form of the table, if present, is removed after the write, so
+    a reader finds the new table whole and only it.
+    """
+    plain = plain_path(path)
+    out = validate(df, table, where=str(plain))
+    unrecorded = [c for c in table.optional if out[c].isna().all()]  # a table of old files stays as it was written
+    text = (out.drop(columns=unrecorded) if unrecorded else out).to_csv(index=False, float_format="%.10g")
+    compress = len(text) > COMPRESS_ABOVE if compress is None else compress
+    target, other = (plain.with_name(plain.name + GZ), plain) if compress else (plain, plain.with_name(plain.name + GZ))
+    atomic_write_bytes(target, csv_bytes(text, compress))
+    if other.is_file():
+        other.unlink()
+    return target
+
+
+# --- beyond the paper (risjam.protocol.beyond, Figs 12-15): test-time experiments, one row per test episode ---
+_BEYOND_OUTCOME = {
+    "episode": "int64",  # 0-based test episode (fading key (TEST_STREAM, episode), as in test_episodes)
+    "mean_rate": "float64",  # (1/T_w) sum_t R_U^t, bit/s/Hz
+    "sum_rate": "float64",  # sum_t R_U^t
+    "final_distance": "float64",  # ||q_{T_w} - q_F||, m
+    "reached": "int64",  # 1 if final_distance <= the scenario's goal radius
+}
+
+BEYOND_CSI = Table(
+    "beyond_csi",
+    {
+        "algo": "string",  # baseline2 (its flight policy with the imperfect-CSI phase solver)
+        "n_elements": "int64",
+        "seed": "int64",
+        "duration_s": "float64",
+        "impairment": "string",  # nmse_db (estimation error, fresh CSI) | delay_slots (exact CSI k slots old)
+        "level": "float64",  # NMSE eps^2 in dB, or the delay k in slots
+        **_BEYOND_OUTCOME,
+    },
+    ("algo", "n_elements", "seed", "duration_s", "impairment", "level", "episode"),
+    "Fig 12: Baseline 2 under imperfect (NMSE) or outdated (delay) CSI; one row per (impairment level, seed, episode).",
+)
+
+BEYOND_PHASE_BITS = Table(
+    "beyond_phase_bits",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",
+        "trained_phase_bits": "int64",  # phase_bits the policy was trained with (0 = continuous)
+        "phase_bits": "int64",  # phase_bits of the test (0 = continuous)
+        "duration_s": "float64",
+        **_BEYOND_OUTCOME,
+    },
+    ("algo", "n_elements", "seed", "trained_phase_bits", "phase_bits", "duration_s", "episode"),
+    "Fig 13: every RIS system tested with b-bit phase shifters; one row per (system, seed, b, episode).",
+)
+
+BEYOND_JAMMER_MOTION = Table(
+    "beyond_jammer_motion",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",
+        "duration_s": "float64",
+        "jammer_motion": "string",  # static | gauss_markov | patrol (scenario key of the test)
+        "jammer_speed_mps": "float64",  # the test's motion parameters (unused by static)
+        "jammer_memory": "float64",
+        "jammer_patrol_radius_m": "float64",
+        **_BEYOND_OUTCOME,
+    },
+    ("algo", "n_elements", "seed", "duration_s", "jammer_motion", "jammer_speed_mps", "jammer_memory",
+     "jammer_patrol_radius_m", "episode"),
+    "Fig 14: every system tested against a moving jammer; one row per (system, seed, motion model, episode).",
+)
+
+BEYOND_RIS_SIZE = Table(
+    "beyond_ris_size",
+    {
+        "algo": "string",  # straight | straight-cophase | straight-dinkelbach | baseline2 (replayed flight)
+        "n_elements": "int64",  # N = n_x * n_y of the test
+        "n_x": "int64",
+        "n_y": "int64",
+        "flight": "string",  # whose flight: "straight", or "baseline2-N<n>" (Baseline 2's trained flight, replayed)
+        "seed": "int64",
+        "duration_s": "float64",
+        **_BEYOND_OUTCOME,
+    },
+    ("algo", "n_x", "n_y", "flight", "seed", "duration_s", "episode"),
+    "Fig 15: phase settings along a fixed flight for RIS sizes N = n_x n_y; one row per (system, N, seed, episode).",
+)
+
+BEYOND_TABLES = {t.name: t for t in (BEYOND_CSI, BEYOND_PHASE_BITS, BEYOND_JAMMER_MOTION, BEYOND_RIS_SIZE)}
+
+# --- verdict tables of risjam.stats.report (claims.csv, goal_reach.csv, convergence.csv) ---
+CLAIMS = Table(
+    "claims",
+    {
+        "claim_id": "string",
+        "group": "string",  # paper (a claim of Sec. V) | reference (a learned system vs the co-phased straight flight)
+        "figure": "string",  # where the paper makes the claim
+        "statement": "string",  # the paper's words, shortened
+        "metric": "string",  # mean_rate | final_distance | reached | final_level | conv95_episode
+        "duration": "string",  # "T=30 s", "mean over T=5-40 s", "slope over T=5-40 s" or "training"
+        "system_a": "string",  # side A: a system or a contrast ("td3 N=40 - ddpg N=40")
+        "system_b": "string",  # side B ("0" for a slope)
+        "paper_direction": "string",  # ">" : the paper says A > B; "<" : A < B
+        "seeds_a": "int64",  # training seeds behind side A (the smallest over its systems)
+        "seeds_b": "int64",
+        "mean_a": "float64",  # side A: weighted sum of the systems' means over seeds of their per-seed scores
+        "mean_b": "float64",
+        "diff": "float64",  # mean_a - mean_b
+        "ci_lo": "float64",  # 95 % two-stage bootstrap CI of diff; -inf/inf if a learned system has one seed
+        "ci_hi": "float64",
+        "iqm_a": "float64",  # the same with interquartile means over seeds
+        "iqm_b": "float64",
+        "iqm_diff": "float64",
+        "p_improve": "float64",  # P(a seed of A beats a seed of B in the paper's direction), ties 1/2
+        "verdict": "string",  # Reproduced | Contradicted | Inconclusive (reference: Better | Worse | Inconclusive)
+    },
+    ("claim_id",),
+    "One row per pairwise claim: difference over training seeds, bootstrap CI, P(improvement), verdict.",
+)
+
+GOAL_REACH = Table(
+    "goal_reach",
+    {
+        "system": "string",
+        "algo": "string",
+        "n_elements": "int64",
+        "duration_s": "float64",
+        "seeds": "int64",
+        "episodes": "int64",  # test episodes per seed
+        "reached": "float64",  # mean over seeds of the fraction of test episodes ending within the goal radius (1b)
+        "ci_lo": "float64",  # 95 % two-stage bootstrap CI, clipped to [0, 1] (so [0, 1] for a single learned seed)
+        "ci_hi": "float64",
+        "seed_min": "float64",  # smallest / largest per-seed fraction
+        "seed_max": "float64",
+    },
+    ("algo", "n_elements", "duration_s"),
+    "Which systems respect (1b): per system, the fraction of test episodes reaching q_F at one T.",
+)
+
+OPTIMALITY_GAP = Table(
+    "optimality_gap",
+    {
+        "system": "string",
+        "algo": "string",
+        "n_elements": "int64",
+        "duration_s": "float64",
+        "seeds": "int64",
+        "rate": "float64",  # mean rate over seeds and test episodes at the nominal jammer (bit/s/Hz)
+        "planner_rate": "float64",  # Baseline 3's mean rate on the same test episodes
+        "fraction": "float64",  # rate / planner_rate
+        "ci_lo": "float64",  # 95 % two-stage bootstrap CI of the fraction (-inf, inf for a single learned seed)
+        "ci_hi": "float64",
+        "seed_min": "float64",  # smallest / largest per-seed rate over planner_rate
+        "seed_max": "float64",
+        "reached": "float64",  # fraction of test episodes ending within the goal radius (1b)
+    },
+    ("algo", "n_elements", "duration_s"),
+    "Each system's rate at one T as a fraction of Baseline 3's (the planner), with its CI over seeds.",
+)
+
+CONVERGENCE = Table(
+    "convergence",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",
+        "episodes": "int64",  # training episodes of the seed
+        "window": "int64",  # w of the trailing mean
+        "max_reward_episode": "int64",  # episode of the largest per-episode reward (the paper's statistic)
+        "max_reward": "float64",
+        "conv95_episode": "int64",  # first episode where the trailing mean covers 95 % of its initial-to-final rise
+        "initial_level": "float64",  # mean reward of the first w episodes
+        "final_level": "float64",  # mean reward of the last w episodes
+    },
+    ("algo", "n_elements", "seed"),
+    "Per-seed convergence statistics of the training curves (risjam.stats.statistics.convergence_stats).",
+)
+
+# --- beyond-the-paper findings of risjam.stats.findings (findings_*.csv): the REPORT's "Beyond the paper" ---
+# CIs: 95 % two-stage bootstrap (training seeds, then paired test episodes); -inf/inf: a learned system with one seed
+_FINDINGS_SYSTEM = {"system": "string", "algo": "string", "n_elements": "int64"}  # "td3 N=20", td3, 20
+FINDINGS_CSI = Table(
+    "findings_csi",
+    {
+        **_FINDINGS_SYSTEM,  # Baseline 2
+        "impairment": "string",  # nmse_db | delay_slots
+        "free_system": "string",  # the CSI-free system of test_episodes ("td3 N=40", "straight-cophase N=20")
+        "free_algo": "string",
+        "free_n_elements": "int64",
+        "duration_s": "float64",
+        "seeds": "int64",  # Baseline 2's training seeds
+        "free_seeds": "int64",
+        "episodes": "int64",  # test episodes common to both (paired)
+        "grid_lo": "float64",  # best CSI of the grid (smallest level)
+        "grid_hi": "float64",  # worst CSI of the grid
+        "best_rate": "float64",  # Baseline 2's mean rate at grid_lo
+        "free_rate": "float64",  # the CSI-free system's mean rate (nominal jammer)
+        "crossover": "float64",  # where Baseline 2's curve falls to free_rate (-inf: at grid_lo already; inf: never)
+        "ci_lo": "float64",  # order statistics of the replicates; -inf / inf: outside the grid (or single_seed)
+        "ci_hi": "float64",
+        "below_at_best": "bool",  # best_rate <= free_rate
+        "frac_below_at_best": "float64",  # fraction of replicates already below at grid_lo
+        "frac_no_crossover": "float64",  # fraction of replicates never below within the grid
+        "single_seed": "bool",  # a learned system has one seed: the CI is unbounded
+    },
+    ("algo", "n_elements", "impairment", "free_algo", "free_n_elements"),
+    "Where a CSI-free system's rate overtakes Baseline 2's under imperfect / outdated CSI (Fig 12).",
+)
+
+FINDINGS_PHASE_BITS = Table(
+    "findings_phase_bits",
+    {
+        **_FINDINGS_SYSTEM,
+        "trained_phase_bits": "int64",  # b the policy was trained with (0 = continuous)
+        "phase_bits": "int64",  # b of the test
+        "reference": "string",  # "same policy, continuous phases" or the continuous-trained system at the same b
+        "duration_s": "float64",
+        "seeds": "int64",
+        "reference_seeds": "int64",
+        "episodes": "int64",
+        "rate": "float64",  # mean rate at phase_bits
+        "reference_rate": "float64",
+        "diff": "float64",  # rate - reference_rate (paired per seed and episode for the same policy)
+        "ci_lo": "float64",
+        "ci_hi": "float64",
+    },
+    ("algo", "n_elements", "trained_phase_bits", "phase_bits", "reference"),
+    "Rate lost with b-bit RIS phases, and recovered by training with them (Fig 13).",
+)
+
+FINDINGS_JAMMER_MOTION = Table(
+    "findings_jammer_motion",
+    {
+        **_FINDINGS_SYSTEM,
+        "jammer_motion": "string",  # gauss_markov | patrol
+        "jammer_speed_mps": "float64",
+        "jammer_memory": "float64",
+        "jammer_patrol_radius_m": "float64",
+        "metric": "string",  # mean_rate | final_distance
+        "duration_s": "float64",
+        "seeds": "int64",
+        "episodes": "int64",
+        "static": "float64",  # mean of the metric against the static jammer
+        "moving": "float64",
+        "diff": "float64",  # moving - static, paired per seed and episode
+        "ci_lo": "float64",
+        "ci_hi": "float64",
+    },
+    ("algo", "n_elements", "jammer_motion", "jammer_speed_mps", "jammer_memory", "jammer_patrol_radius_m", "metric"),
+    "Change of rate and finishing distance against a moving jammer (Fig 14).",
+)
+
+FINDINGS_RIS_SIZE = Table(
+    "findings_ris_size",
+    {
+        "algo": "string",  # the phase setting (straight = theta 0, straight-cophase, straight-dinkelbach, baseline2)
+        "flight": "string",  # straight | baseline2-N<n> (Baseline 2's trained flight, replayed)
+        "n_elements": "int64",
+        "n_x": "int64",
+        "n_y": "int64",
+        "quantity": "string",  # rate | gain over straight (minus theta = 0 on the same flight and episodes)
+        "duration_s": "float64",
+        "seeds": "int64",
+        "episodes": "int64",
+        "value": "float64",  # bit/s/Hz
+        "ci_lo": "float64",
+        "ci_hi": "float64",
+        "excludes_zero": "bool",  # the CI excludes 0
+    },
+    ("algo", "flight", "n_x", "n_y", "quantity"),
+    "Rate per RIS size along a fixed flight, and the gain of setting the phases over theta = 0 (Fig 15).",
+)
+
+FINDINGS_TABLES = {t.name: t for t in (FINDINGS_CSI, FINDINGS_PHASE_BITS, FINDINGS_JAMMER_MOTION, FINDINGS_RIS_SIZE)}
+
+# --- risjam compare (risjam.stats.compare): a user's systems against each committed one (compare.csv) ---
+COMPARE = Table(
+    "compare",
+    {
+        "system_a": "string",  # a system of the compared runs, "<algo or label> N=<n>"
+        "run": "string",  # the run directory it was read from
+        "system_b": "string",  # a system of the results directory (e.g. "td3 N=20")
+        "metric": "string",  # mean_rate (higher is better) | final_distance (lower) | reached (higher; a fraction)
+        "duration_s": "float64",  # mission duration T
+        "seeds_a": "int64",  # training seeds behind A / B
+        "seeds_b": "int64",
+        "episodes_a": "int64",  # test episodes per seed at T (the smallest over seeds)
+        "episodes_b": "int64",
+        "mean_a": "float64",  # mean over seeds of the per-seed mean test metric, nominal jammer
+        "mean_b": "float64",
+        "diff": "float64",  # mean_a - mean_b
+        "ci_lo": "float64",  # 95 % two-stage bootstrap CI of diff (stats.statistics); -inf/inf if a learned side has 1 seed
+        "ci_hi": "float64",
+        "p_better": "float64",  # P(a seed of A beats a seed of B in the metric's better direction), ties 1/2
+        "verdict": "string",  # Better | Worse | Inconclusive: the REPORT's rule (CI excludes 0) in that direction
+    },
+    ("system_a", "run", "system_b", "metric", "duration_s"),
+    "One row per (compared system, committed system, metric, T): A - B, its CI, P(A better), verdict.",
+)
+
+# --- where each system earns its rate (risjam.stats.findings.ris_proximity): distance to the RIS point q_R ---
+RIS_PROXIMITY = Table(
+    "ris_proximity",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",  # training seed of the policy
+        "duration_s": "float64",  # mission duration T
+        "episodes": "int64",  # trajectory episodes behind the row (nominal jammer)
+        "closest_m": "float64",  # min over those episodes and slots of ||q_t - q_R||, m
+        "share_2m": "float64",  # fraction of the summed rate earned in slots within 2 m of q_R
+        "share_5m": "float64",  # within 5 m
+        "share_10m": "float64",  # within 10 m
+        "share_20m": "float64",  # within 20 m
+    },
+    ("algo", "n_elements", "seed", "duration_s"),
+    "Per system, seed and T: the flight's closest approach to the RIS and the share of its rate earned near it.",
+)
