@@ -236,12 +236,7 @@ def test_no_committed_result_file_over_20_mb():
 
 
 def test_committed_results_are_light():
-    """results/ under 60 MB in all, the next regeneration included (it rewrites the same files).
-
-    Skipped while ``results/.legacy-layout`` exists: the committed reproduction is converted in steps (a submission's
-    diff counts every deleted line), and the per-run tables that are still plain CSV are listed in that file."""
-    if (ROOT / "results" / ".legacy-layout").exists():
-        pytest.skip("results/.legacy-layout: the committed results are still in the old layout")
+    """results/ under 60 MB in all, the next regeneration included (it rewrites the same files)."""
     sizes = _tracked_results_sizes()
     assert sum(sizes.values()) < 60e6, f"results/ holds {sum(sizes.values()) / 1e6:.1f} MB"
 
