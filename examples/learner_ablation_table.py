@@ -13,7 +13,11 @@ import pandas as pd
 
 from risjam.storage.schema import TEST_EPISODES, read_table
 
-POINTS = [("default", "paper"), ("clock=true", "+clock"), ("clock=true,terminal=true", "+clock+terminal")]
+POINTS = [("default", "paper"), ("clock=true", "+clock"), ("clock=true,terminal=true", "+clock+terminal"),
+          ("reward_scale=0.01", "+reward scaling"),
+          ("clock=true,reward_scale=0.01,terminal=true", "+clock+terminal+reward scaling")]
+#: DDPG N=20 with the best TD3 variant (reward scaling alone: 2 of 3 seeds reach q_F at T = 30 s)
+DDPG_POINTS = [("reward_scale=0.01", "+reward scaling")]
 
 
 def per_seed(system: str, run: Path) -> list[dict]:
@@ -32,6 +36,8 @@ def per_seed(system: str, run: Path) -> list[dict]:
         if tr is not None and "saturation" in tr:
             last = tr[tr.seed == s].sort_values("episode").tail(100)
             r["saturation_last100"] = round(last.saturation.mean(), 3)
+            if "accel_saturation" in tr:  # recorded from the DDPG point on
+                r["accel_saturation_last100"] = round(last.accel_saturation.mean(), 3)
             r["closest_ris_m_last100"] = round(last.closest_ris_m.mean(), 1)
         rows.append(r)
     return rows
@@ -40,6 +46,9 @@ def per_seed(system: str, run: Path) -> list[dict]:
 def main(results: Path) -> pd.DataFrame:
     learner = results / "sensitivity/learner/runs/td3-N20"
     rows = [r for p, name in POINTS for r in per_seed(f"td3 N=20 {name} (1500 ep)", learner / p)]
+    ddpg = results / "sensitivity/learner/runs/ddpg-N20"
+    rows += [r for p, name in DDPG_POINTS if (ddpg / p / "DONE").exists()
+             for r in per_seed(f"ddpg N=20 {name} (1500 ep)", ddpg / p)]
     rows += per_seed("td3 N=20 paper (3000 ep, committed)", results / "runs/td3-N20")
     rows += per_seed("sb3-td3 N=20 (200 ep)", results / "peers/sb3-td3-N20")
     df = pd.DataFrame(rows)

@@ -287,22 +287,24 @@ def baseline_cmd(
     durations: Annotated[Optional[str], typer.Option("--durations", help="planner: mission durations T, s "
                                                      "(default: the profile's).")] = None,
     label: Annotated[Optional[str], typer.Option("--label", help="Name of this system in the tables and legends "
-                                                 "(no-ris, dinkelbach; default: baseline1 / baseline2).")] = None,
+                                                 "(default: baseline1 / baseline2 / baseline3), e.g. a planner with "
+                                                 "other --hp; the run directory becomes <label>-N<n>.")] = None,
 ) -> None:
     """Train a baseline: TD3 on accelerations only, without RIS (no-ris) or with per-slot Dinkelbach phases; or plan
     the flight with the model known (planner: --hp sets planner settings, then the test protocol runs)."""
     if kind == "planner":
-        if label is not None:
-            raise RisjamError("--label is not supported for the planner (Baseline 3)")
         from risjam.systems.planner import planner_config
+        from risjam.protocol.byo import check_label
         from risjam.protocol.evaluate import planner_run
 
+        if label is not None:
+            check_label(label)
         _positive_count(episodes, "--episodes", "test episodes")
         prof, sc = _profile(profile, None, None), _scenario(set_, n, scenario_file)
         cfg, durations_s = planner_config(_kv(hp, "--hp")), _durations(durations) if durations is not None else None
         ensure_writable_dir(out)
         run_dir = planner_run(sc, out, durations_s or prof.durations_s, episodes or prof.test_episodes, cfg,
-                              prof.trajectory_episodes, log=typer.echo)
+                              prof.trajectory_episodes, log=typer.echo, label=label)
         typer.echo(f"run complete: {run_dir}")
         return
     if kind not in BASELINES:

@@ -7,6 +7,7 @@ summarising the simulator's outputs recorded before the new keys existed (compar
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -437,3 +438,23 @@ def test_train_with_discrete_phases_from_the_cli(tmp_path):
     import json
 
     assert json.loads((tmp_path / "td3-N20" / "config.json").read_text())["scenario"]["phase_bits"] == 1
+
+
+def test_a_policy_trained_with_the_clock_flies_the_beyond_experiments(tmp_path):
+    """A run trained with the clock option (obs_dim 8) is flown in a clock simulator by the beyond experiments, as
+    by the test protocol: the same episodes give the same rates as ``evaluate``'s at phase_bits = 0."""
+    from risjam.profiles import get_profile
+    from risjam.protocol.evaluate import evaluate
+    from risjam.systems.training import train
+
+    sc = load_scenario(n_x=2, n_y=2, horizon_s=2.0)
+    prof = get_profile("smoke").replace(episodes=2, warmup_steps=20)
+    run = train("td3", sc, prof, tmp_path / "runs", hp_overrides={"clock": "true"}, progress=False)
+    test = read_table(evaluate(run, [30.0], 3)[0], TEST_EPISODES)
+    bits = read_table(beyond.run_phase_bits(run, tmp_path / "out", bits=(0,), episodes=3),
+                      BEYOND_TABLES["beyond_phase_bits"])
+    meta = (tmp_path / "out" / "beyond_phase_bits.json").read_text()  # the run given as an absolute path
+    assert str(tmp_path) not in meta and json.loads(meta)["runs"] == ["runs/td3-N4"]
+    cols = ["seed", "episode", "mean_rate", "final_distance"]
+    pd.testing.assert_frame_equal(_key(bits.assign(algo="td3", n_elements=4))[cols],
+                                  _key(test.assign(algo="td3"))[cols], check_exact=True)

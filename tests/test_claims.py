@@ -350,3 +350,12 @@ def test_last_100_episodes_are_exactly_the_last_100(long_results):
         per_seed = spread[spread.system == f"{algo} N={n}"].set_index("seed")
         for seed, gs in last.groupby("seed"):
             assert per_seed.loc[str(seed), "last100_reward"] == pytest.approx(gs.episode_reward.mean(), rel=1e-12)
+
+
+def test_far_field_distance_closed_form():
+    """2D²/λ with D the diagonal of an (n_x λ/2) × (n_y λ/2) aperture: 5 × 4 -> (2.5² + 2²) · 2 = 20.5 λ, 5 × 8 ->
+    44.5 λ; λ from (λ/4π)² = ρ = 1e-3 -> 0.3974 m, i.e. c / 754.4 MHz."""
+    wl, m = rp.far_field_distance_m(5, 4, 0.5, -30.0)
+    assert wl == pytest.approx(20.5, rel=1e-12) and m == pytest.approx(20.5 * 299.792458e6 / 754.4e6, rel=1e-4)
+    assert rp.far_field_distance_m(5, 8, 0.5, -30.0)[0] == pytest.approx(44.5, rel=1e-12)
+    assert "20.5 λ = 8.1 m for N = 20" in rp.far_field_text() and "44.5 λ = 17.7 m for N = 40" in rp.far_field_text()

@@ -111,13 +111,26 @@ def test_csi_crossover_ci_is_the_2_5_and_97_5_percent_order_statistics(tmp_path,
         return out
 
     monkeypatch.setattr(fd, "_crossing", recorder)
-    n_boot = 810  # n_boot x 0.025 not an integer: (1 - 0.95) / 2 rounds to 0.025 + 2e-17, on the CDF's step there
+    n_boot = 2000  # the committed findings' n_boot: 0.025 x 2000 = 50 lies on a step of the empirical CDF, where
+    # (1 - 0.95) / 2 = 0.025000000000000022 would take the 51st order statistic instead of the 50th
     row = fd.csi_crossovers(csi, test, n_boot=n_boot).iloc[0]
     assert len(seen) == n_boot + 1 and row.crossover == seen[-1]
     boot = np.array(seen[:n_boot])
     want = np.quantile(boot, LEVELS, method="inverted_cdf")
     assert [row.ci_lo, row.ci_hi] == pytest.approx(list(want), rel=1e-12)
     assert np.isfinite(want).all() and np.quantile(boot, 0.05, method="inverted_cdf") > want[0]
+    srt = np.sort(boot)
+    assert row.ci_lo == srt[49] and row.ci_hi == srt[1949]  # the 50th and 1950th of 2000, by hand
+
+
+def test_tail_probability_is_exact():
+    """0.025 and 0.975 exactly (not 0.025000000000000022), so inverted_cdf quantiles of 2000 replicates take the 50th
+    order statistic."""
+    from risjam.stats.statistics import tail_probability
+
+    assert tail_probability(0.95) == 0.025 and 1 - tail_probability(0.95) == 0.975 and tail_probability(0.9) == 0.05
+    x = np.arange(1.0, 2001.0)
+    assert np.quantile(x, tail_probability(), method="inverted_cdf") == 50.0
 
 
 # ---------------------------------------------------------------------------- sweep: Student-t and Welch t intervals

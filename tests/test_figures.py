@@ -11,6 +11,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pandas as pd
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.container import ErrorbarContainer
 
 from risjam import figures
@@ -191,7 +192,9 @@ def test_references_are_their_own_labelled_systems(tables):
         fig = fn(ep)
         labels = [t.get_text() for t in fig.legends[0].get_texts()]
         assert labels[-4:] == list(REFERENCE_LABELS.values()), fn.__name__
-    assert _errorbars(figures.fig7(ep)) == 10
+    f7 = figures.fig7(ep)  # Baseline 3 present: (a) without it, (b) all systems
+    assert len(f7.axes) == 2 and [len(ax.containers) for ax in f7.axes] == [9, 10]
+    assert len(figures.fig8(ep).axes) == 1
     f9 = figures.fig9(ep)
     assert all(len(ax.lines) == 10 for ax in f9.axes)
     steps = _with_references(tables["test_steps"])
@@ -545,3 +548,56 @@ def test_fig4_short_run_has_whole_episode_ticks(tables):
     for ax in fig.axes:
         ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
         assert ticks and all(float(t).is_integer() for t in ticks), ticks
+
+
+# ------------------------------------------------------------------ Fig 7 beside Baseline 3; captions within the figure
+def _with_planner(tables) -> pd.DataFrame:
+    """The six systems (~2-5 bit/s/Hz here) and the references, Baseline 3 rising to ~17 bit/s/Hz."""
+    ep = _with_references(tables["test_episodes"])
+    planner = ep["algo"] == "baseline3"
+    return ep.assign(mean_rate=ep["mean_rate"].where(~planner, 5.0 + 0.3 * ep["duration_s"]))
+
+
+def _y_span(ax, labels: set[str]) -> tuple[float, float]:
+    """(min, max) over the error-bar ends of the containers labelled ``labels`` in ``ax``."""
+    ends = [seg[:, 1] for c in ax.containers if c.get_label() in labels
+            for coll in c.lines[2] for seg in coll.get_segments()]
+    return float(np.min(ends)), float(np.max(ends))
+
+
+def test_fig7_learned_systems_fill_their_panel_beside_the_planner(tables):
+    """With Baseline 3 at ~5x their rates, the paper's six systems still span most of their panel's y-limits
+    (a single shared axis squeezes them into ~1/5 of it)."""
+    fig = figures.fig7(_with_planner(tables))
+    learned = {system_style(*k).label for k in SYSTEMS}
+    ax = min((a for a in fig.axes if learned <= {c.get_label() for c in a.containers}), key=lambda a: len(a.containers))
+    lo, hi = _y_span(ax, learned)
+    y0, y1 = ax.get_ylim()
+    assert (hi - lo) / (y1 - y0) > 0.6, ((lo, hi), (y0, y1))
+    # and the planner is drawn, on one scale with everything else
+    whole = [a for a in fig.axes if len(a.containers) == len(systems_of(_with_planner(tables)))]
+    assert len(whole) == 1 and whole[0].get_ylim()[1] > 17
+    from risjam.figures.style import to_bytes
+
+    assert to_bytes(fig, "png") == to_bytes(figures.fig7(_with_planner(tables)), "png")  # a re-plot: same bytes
+
+
+def systems_of(df: pd.DataFrame) -> set:
+    return set(map(tuple, df[["algo", "n_elements"]].drop_duplicates().to_numpy()))
+
+
+def test_captions_are_no_wider_than_the_figure(tables):
+    """A long legend title (systems with other seed counts) is wrapped, so the axes keep the figure's width."""
+    ep = _labelled(tables.copy() | {"test_episodes": _with_planner(tables)}, label="my-agent")
+    assert len(figures.fig7(ep).legends[0].get_title().get_text().replace("\n", " ")) > 150  # needs wrapping
+    for fn in (figures.fig7, figures.fig8, figures.fig9, figures.fig10):
+        fig = fn(ep)
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        r = canvas.get_renderer()
+        width = fig.bbox.width
+        title = fig.legends[0].get_title()
+        assert title.get_window_extent(r).width <= width, fn.__name__
+        for line in title.get_text().split("\n"):
+            assert 0 < len(line) < 90, (fn.__name__, line)
+        assert all(ax.get_window_extent(r).width > 0.6 * width for ax in fig.axes), fn.__name__

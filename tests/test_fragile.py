@@ -18,14 +18,14 @@ torch.set_num_threads(1)
 
 
 def test_saturation_figure_draws_the_collapse_rule_of_the_claims():
-    """Each seed's curve is the trailing mean of the last 100 episodes' saturation (naive loop here), its last point
+    """Each seed's curve is the trailing mean of the last 100 episodes' accel_saturation (naive loop here), its last point
     is collapsed_seeds' ``last_saturation``, and the dotted level is the rule's 0.5."""
     from risjam.figures.training import fig_saturation
 
     rng = np.random.default_rng(3)
     episodes = np.arange(1, 241)
     sat = {0: rng.uniform(0.3, 1.0, episodes.size), 1: np.linspace(0.0, 0.8, episodes.size) ** 2}
-    train = pd.DataFrame([{"algo": "td3", "n_elements": 20, "seed": s, "episode": int(e), "saturation": v}
+    train = pd.DataFrame([{"algo": "td3", "n_elements": 20, "seed": s, "episode": int(e), "accel_saturation": v}
                           for s, vals in sat.items() for e, v in zip(episodes, vals)])
     fig = fig_saturation(train)
     lines = fig.axes[0].lines

@@ -160,10 +160,13 @@ def test_saturation_and_closest_approach_against_naive_loops():
     sim = _Recorder(BatchSim(SC))
     agent = TD3Ensemble(sim.obs_dim, sim.action_dim, config_for("td3", {"batch_size": "8"}), (0, 1, 2))
     agent.actor.b[-1][0].fill_(50.0)  # seed 0: every component saturated (tanh(50) = 1)
-    agent.actor.b[-1][1, 0, :2] = -50.0  # seed 1: 2 of its 7 components saturated
+    agent.actor.b[-1][1, 0, :2] = -50.0  # seed 1: 2 of its 7 components saturated, both phases (N = 4)
+    agent.actor.b[-1][2, 0, -1] = 50.0  # seed 2: one component saturated, the vertical acceleration
     rows = tr.run_episode(agent, sim, 1, SC.n_steps, 10**6, tr.LoopState())  # warm-up: random actions, mu evaluated
     sat = [r["saturation"] for r in rows]
-    assert sat[0] == 1.0 and sat[1] == pytest.approx(2 / 7, abs=1e-12) and sat[2] == 0.0
+    acc = [r["accel_saturation"] for r in rows]
+    assert sat[0] == 1.0 and sat[1] == pytest.approx(2 / 7, abs=1e-12) and sat[2] == pytest.approx(1 / 7, abs=1e-12)
+    assert acc[0] == 1.0 and acc[1] == 0.0 and acc[2] == pytest.approx(1 / 3, abs=1e-12)  # the last 3: accelerations
     for i, row in enumerate(rows):
         naive = min(float(np.sqrt(sum((p[i, k] - SC.q_ris[k]) ** 2 for k in range(3)))) for p in sim.positions)
         assert row["closest_ris_m"] == pytest.approx(naive, rel=1e-12)
@@ -185,10 +188,20 @@ def test_collapse_rule_names_the_saturated_actor_only():
     assert list(out.seed) == [0, 1] and list(out.collapsed) == [True, False] and (out.episodes == 100).all()
     assert out.last_saturation.iloc[0] == 1.0  # seed 1 over episodes 21..120: 40 saturated episodes, 60 healthy
     assert out.last_saturation.iloc[1] == pytest.approx(0.4 + 0.6 * train[(train.seed == 1) & (train.episode > 60)]
-                                                        .saturation.mean(), abs=1e-12)
+                                                        .accel_saturation.mean(), abs=1e-12)
     assert out.last_saturation.iloc[1] < 0.5
-    old = collapsed_seeds(train.drop(columns="saturation"))  # a train.csv from before the column: undetermined
+    old = collapsed_seeds(train.drop(columns="accel_saturation"))  # a train.csv from before the column: undetermined
     assert old.last_saturation.isna().all() and not old.collapsed.any()
+
+
+def test_collapse_rule_ignores_saturated_phases():
+    """Phases at ±π are one phase: a seed whose phases sit at the bounds but whose accelerations do not is healthy,
+    and the rule reads the accelerations alone (all components together would name it collapsed)."""
+    train = pd.DataFrame([{"algo": "td3", "n_elements": 20, "seed": s, "episode": e,
+                           "saturation": 0.9, "accel_saturation": a}
+                          for s, a in ((0, 0.1), (1, 0.8)) for e in range(1, 101)])
+    out = collapsed_seeds(train)
+    assert list(out.collapsed) == [False, True] and list(out.last_saturation) == pytest.approx([0.1, 0.8])
 
 
 def test_old_train_csv_without_the_diagnostics_reads_and_round_trips(tmp_path):
@@ -281,7 +294,8 @@ def test_sweep_points_accumulate_over_invocations(tmp_path):
 
 def _train_frame(saturation) -> pd.DataFrame:
     rows = [{"algo": "td3", "n_elements": 20, "seed": s, "episode": e, "episode_reward": 1.0, "mean_rate": 1.0,
-             "final_distance": 5.0, "steps": 300, "saturation": saturation(s, e), "closest_ris_m": 50.0}
+             "final_distance": 5.0, "steps": 300, "saturation": 1.0, "accel_saturation": saturation(s, e),
+             "closest_ris_m": 50.0}
             for s in (0, 1) for e in range(1, 151)]
     return pd.DataFrame(rows)
 
@@ -300,11 +314,11 @@ def test_saturation_figure_curves_and_skip_notice(tmp_path):
     d = draw({"train": train}, tmp_path / "a", "all", notice=print)
     assert sorted(p.name for p in d.paths) == ["fig4.pdf", "fig4.png", "saturation.pdf", "saturation.png"]
     notes: list[str] = []
-    old = train.assign(saturation=np.nan)
+    old = train.assign(saturation=np.nan, accel_saturation=np.nan)
     d = draw({"train": old}, tmp_path / "b", "all", notice=notes.append)  # "all": not drawn, nothing to say
     assert sorted(p.name for p in d.paths) == ["fig4.pdf", "fig4.png"]
     assert not [n for n in notes if "saturation" in n]
     notes.clear()
     d = draw({"train": old}, tmp_path / "c", "saturation", notice=notes.append)  # asked for: skipped with a notice
-    assert d.paths == [] and notes == ["saturation skipped: train.csv has no saturation column (written before the "
-                                       "diagnostic existed)"]
+    assert d.paths == [] and notes == ["saturation skipped: train.csv has no accel_saturation column (written before "
+                                       "the diagnostic existed)"]

@@ -219,3 +219,31 @@ def test_cli_unwritable_out_is_one_line(tmp_path: Path):
     blocker.write_text("")
     result = CliRunner().invoke(app, ["baseline", "planner", "--out", str(blocker / "x")])
     assert result.exit_code == 2 and result.output.strip().startswith("risjam: error: cannot write")
+
+
+def _cli_planner(tmp_path: Path, *args: str):
+    """``risjam baseline planner`` on the small mission (T = 4 s, 2 test episodes, SMALL_CFG) into tmp_path/runs."""
+    toml = tmp_path / "small.toml"
+    toml.write_text("".join(f"{k} = {json.dumps(v)}\n" for k, v in SMALL.items()))
+    hp = [a for k, v in SMALL_CFG.items() for a in ("--hp", f"{k}={v}")]
+    return CliRunner().invoke(app, ["baseline", "planner", "--out", str(tmp_path / "runs"), "--scenario", str(toml),
+                                    "--durations", "4", "--episodes", "2", *hp, *args])
+
+
+def test_cli_label_names_the_planner_in_its_tables(tmp_path: Path):
+    """--label works as for `risjam test` / `train`: run dir <label>-N<n>, config.json's label, the algo column of
+    the test tables and of the gathered tables."""
+    from risjam.storage.gather import load
+    from risjam.storage.schema import TEST_EPISODES, read_table
+
+    result = _cli_planner(tmp_path, "--label", "planner-k3")
+    assert result.exit_code == 0, result.output
+    run = tmp_path / "runs" / "planner-k3-N20"
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["planner-k3-N20"]
+    config = json.loads((run / "config.json").read_text())
+    assert config["algo"] == "baseline3" and config["label"] == "planner-k3"
+    eps = read_table(next(run.glob("test/episodes.csv*")), TEST_EPISODES)
+    assert set(eps.algo) == {"planner-k3"} and len(eps) == 2
+    assert set(load([tmp_path / "runs"])["test_episodes"].algo) == {"planner-k3"}
+    bad = _cli_planner(tmp_path, "--label", "baseline3")  # a built-in name: refused before planning, one line
+    assert bad.exit_code == 2 and "built-in system" in bad.output and len(bad.output.strip().splitlines()) == 1

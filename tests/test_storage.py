@@ -235,6 +235,17 @@ def test_no_committed_result_file_over_20_mb():
     assert not big, f"tracked files over 20 MB: {big}"
 
 
+def test_committed_records_hold_no_machine_path():
+    """Run records (config, test_config, the beyond tables' json) and the Markdown name runs relative to the results
+    directory, never by an absolute path of the machine they were made on."""
+    import re
+
+    absolute = re.compile(r'"(/|[A-Za-z]:\\\\)[^"]*"|(?<![\w.])/(home|root|tmp|work|Users)/')
+    bad = [f for f in _tracked_results_sizes() if f.endswith((".json", ".md"))
+           and absolute.search((ROOT / f).read_text(encoding="utf-8"))]
+    assert not bad, f"absolute paths in {bad[:5]}"
+
+
 def test_committed_results_are_light():
     """results/ under 60 MB in all, the next regeneration included (it rewrites the same files)."""
     sizes = _tracked_results_sizes()

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from risjam.cli import app
 from risjam.errors import RisjamError
 from risjam.orchestration.sweep import parse_axes, parse_systems, point_name, points
-from risjam.storage.schema import TEST_EPISODES, read_sweep, read_table
+from risjam.storage.schema import TEST_EPISODES, TEST_STEPS, read_sweep, read_table
 
 runner = CliRunner()
 
@@ -98,6 +98,55 @@ def test_sweep_end_to_end_is_resumable_and_tidy(tmp_path: Path):
     res = runner.invoke(app, ["plot", "--fig", "sensitivity", "--results", str(out)])
     assert res.exit_code == 0, res.output
     assert (out / "figures" / "sensitivity.png").stat().st_size > 5000
+
+
+def test_planner_sweep_over_its_settings(tmp_path: Path):
+    """``--systems baseline3-N20 --grid ris_standoff_m=...``: a planner run per point (plans, no checkpoints), the
+    stand-off held by every flown slot, the settings recorded, sweep.csv, timing.json; a re-run skips; a TD3 key is
+    not applied to the planner nor a planner key to a learner."""
+    import json
+
+    out = tmp_path / "sw"
+    # a 4 s mission whose RIS lies 1-3 m off the direct line to q_F (tests/test_planner.py's SMALL)
+    args = ["sweep", "--systems", "baseline3-N20", "--grid", "ris_standoff_m=0,4", "--test-episodes", "2",
+            "--durations", "4", "--set", "horizon_s=4", "--set", "q_goal=[-180,-90,8]", "--set", "q_ris=[-189,-93,8]",
+            "--hp", "draws=2", "--hp", "starts=straight,via-ris", "--hp", "max_iter=30", "--hp", "rounds=3",
+            "--out", str(out)]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    df = read_sweep(out / "sweep.csv")
+    assert sorted(df.point) == ["ris_standoff_m=0", "ris_standoff_m=4"] and set(df.algo) == {"baseline3"}
+    assert sorted(df.ris_standoff_m) == ["0.0", "4.0"] and set(df.train_episodes) == {0}
+    q_ris = np.array([-189.0, -93.0, 8.0])
+    closest = {}
+    for name in ("ris_standoff_m=0", "ris_standoff_m=4"):
+        run = out / "runs" / "baseline3-N20" / name
+        assert (run / "plans" / "T4.npz").is_file() and not (run / "checkpoints").exists()
+        config = json.loads((run / "config.json").read_text())
+        assert config["planner"]["draws"] == 2 and config["planner"]["max_iter"] == 30
+        steps = read_table(run / "test" / "steps.csv", TEST_STEPS)
+        closest[name] = float(np.linalg.norm(steps[["x", "y", "z"]].to_numpy() - q_ris, axis=1).min())
+        eps = read_table(run / "test" / "episodes.csv", TEST_EPISODES)
+        row = df[df.point == name].iloc[0]
+        assert np.isclose(row.mean_rate, eps.mean_rate.mean()) and row.episodes == 2
+        timing = json.loads((run / "timing.json").read_text())
+        assert set(timing["plan_s"]) == {"4"} and timing["test_s"] > 0
+    assert json.loads((out / "runs" / "baseline3-N20" / "ris_standoff_m=0" / "config.json").read_text()
+                      )["planner"].get("ris_standoff_m", 0.0) == 0.0
+    # a few AL rounds: the stand-off holds to a few cm; without it the plan visits the RIS
+    assert closest["ris_standoff_m=4"] >= 3.95 and closest["ris_standoff_m=0"] < 3.0, closest
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0 and res.output.count("skipped") == 2, res.output
+    # a planner key is no learner's setting, a TD3 key no planner's: those (system, point) are not run
+    from risjam.orchestration.sweep import run_sweep_grid
+    from risjam.profiles import get_profile
+
+    table = run_sweep_grid(parse_systems("td3-N20"), parse_axes(["ris_standoff_m=4"], "--grid"), {},
+                           get_profile("smoke"), out, durations_s=[4.0], echo=lambda s: None)
+    assert not (out / "runs" / "td3-N20").exists() and len(table) == 2
+    assert "ris_standoff_m" in user_error("sweep", "--systems", "baseline3-N20", "--grid", "ris_standoff_m=-1",
+                                          "--out", str(tmp_path / "bad"))
+    assert parse_systems("baseline3-N20") == [("baseline3", 20)]
 
 
 def test_sensitivity_needs_a_sweep_table(tmp_path: Path):

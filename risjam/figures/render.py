@@ -50,7 +50,7 @@ FIGURES: dict[str, tuple[Callable[..., Figure], tuple[Table, ...]]] = {
     "saturation": (fig_saturation, (TRAIN,)),
 }
 #: diagnostic figures (not the paper's) -> (table, column): "all" draws them only where that column is recorded
-DIAGNOSTIC_FIGS = {"saturation": ("train", "saturation")}
+DIAGNOSTIC_FIGS = {"saturation": ("train", "accel_saturation")}  # the collapse rule's column
 #: figures of the beyond-the-paper experiments (``risjam beyond ...``): "all" draws them only where their own table
 #: (the first they read) exists in the results directory
 OPTIONAL_FIGS = ("12", "13", "14", "15")

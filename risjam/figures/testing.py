@@ -9,20 +9,23 @@ written into the axis label.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Literal
 
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.font_manager import FontProperties
+from matplotlib.textpath import TextToPath
 
 from risjam.errors import RisjamError
 from risjam.figures.data import at_duration, nominal_rows, require, rows_of, summarize, systems
-from risjam.figures.style import COLUMN_W, new_figure, style, system_style
+from risjam.figures.style import COLUMN_W, RC, new_figure, style, system_style
 
 Spread = Literal["ci", "std"]
 _SPREAD_NOTE = {"ci": "mean ± 95% bootstrap CI", "std": "mean ± 1 std"}
+_TEXT_PATH = TextToPath()
 _DODGE_S = 0.25  # horizontal offset between systems at one T, seconds, so error bars do not overlap
 
 
@@ -33,33 +36,44 @@ def _metric_vs_duration(
     fig_id: str,
     jammer: Sequence[float] | None,
     spread: Spread,
+    set_apart: Callable[[tuple[str, int]], bool] | None = None,
 ) -> Figure:
+    """One error-bar line per system vs T.  When ``set_apart`` (a predicate on system keys) selects some but not all
+    systems: two stacked panels sharing T, (a) the others on their own y scale, (b) every system."""
     if spread not in _SPREAD_NOTE:
         raise RisjamError(f"{fig_id}: spread must be 'ci' or 'std', got {spread!r}")
     df = nominal_rows(require(test_episodes, fig_id, "test_episodes"), jammer)
     keys = systems(df)
+    apart = [k for k in keys if set_apart is not None and set_apart(k)]
+    panels = [[k for k in keys if k not in apart], keys] if apart and len(apart) < len(keys) else [keys]
     with style():
-        fig = new_figure(COLUMN_W, 3.1)
-        ax = fig.add_subplot()
-        for i, key in enumerate(keys):
-            s = system_style(*key)
-            st = summarize(rows_of(df, key), column)
-            x = st["duration_s"].to_numpy() + (i - (len(keys) - 1) / 2) * _DODGE_S
-            y = st["mean"].to_numpy()
-            if spread == "ci":
-                err = np.vstack([y - st["lo"].to_numpy(), st["hi"].to_numpy() - y])
-            else:
-                err = st["std"].to_numpy()
-            ax.errorbar(x, y, yerr=err, color=s.color, marker=s.marker, ls=s.linestyle, ms=3.5, capsize=2,
-                        elinewidth=0.7, capthick=0.7, label=s.label,
-                        mfc="none" if s.marker != "x" else s.color)
-        ax.set_xlabel("Mission duration T (s)")
-        ax.set_ylabel(f"{ylabel}\n({_SPREAD_NOTE[spread]})")
+        fig = new_figure(COLUMN_W, 3.1 if len(panels) == 1 else 5.0)
+        axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
+        for ax, shown in zip(axes, panels, strict=True):
+            for key in shown:
+                i = keys.index(key)  # one dodge per system, the same in both panels
+                s = system_style(*key)
+                st = summarize(rows_of(df, key), column)
+                x = st["duration_s"].to_numpy() + (i - (len(keys) - 1) / 2) * _DODGE_S
+                y = st["mean"].to_numpy()
+                if spread == "ci":
+                    err = np.vstack([y - st["lo"].to_numpy(), st["hi"].to_numpy() - y])
+                else:
+                    err = st["std"].to_numpy()
+                ax.errorbar(x, y, yerr=err, color=s.color, marker=s.marker, ls=s.linestyle, ms=3.5, capsize=2,
+                            elinewidth=0.7, capthick=0.7, label=s.label,
+                            mfc="none" if s.marker != "x" else s.color)
+            ax.set_ylabel(f"{ylabel}\n({_SPREAD_NOTE[spread]})")
+        if len(panels) == 2:
+            names = ", ".join(system_style(*k).label for k in apart)
+            axes[0].set_title(f"(a) without {names}", fontsize=7)
+            axes[1].set_title("(b) all systems", fontsize=7)
+        axes[-1].set_xlabel("Mission duration T (s)")
         durations = sorted(df["duration_s"].unique())
-        ax.set_xticks(durations)
-        ax.set_xticklabels([f"{d:g}" for d in durations])
-        fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2, frameon=False,
-                   title=_sample_note(df))
+        axes[-1].set_xticks(durations)
+        axes[-1].set_xticklabels([f"{d:g}" for d in durations])
+        fig.legend(*axes[-1].get_legend_handles_labels(), loc="outside lower center", ncols=2, frameon=False,
+                   title=wrap_note(_sample_note(df)))
     return fig
 
 
@@ -98,12 +112,54 @@ def sample_note(df: pd.DataFrame) -> str | None:
 
 _sample_note = sample_note
 
+_NOTE_PT = RC["legend.title_fontsize"]
+
+
+def wrap_note(text: str | None, width_in: float = COLUMN_W) -> str | None:
+    """``text`` broken into lines no wider than 95% of ``width_in`` at the legend-title font size (measured glyph
+    widths, so deterministic): between its "; " parts where possible, else at spaces.  A constrained-layout figure
+    shrinks its axes to fit a wider legend title."""
+    if not text:
+        return text
+    limit = 0.95 * width_in * 72.0
+    font = FontProperties(size=_NOTE_PT)
+
+    def width(s: str) -> float:
+        return _TEXT_PATH.get_text_width_height_descent(s, font, ismath=False)[0]
+
+    lines: list[str] = []
+    for part in text.split("; "):
+        words = part.split(" ")
+        piece = words[0]
+        pieces = []
+        for w in words[1:]:
+            if width(f"{piece} {w}") <= limit:
+                piece = f"{piece} {w}"
+            else:
+                pieces.append(piece)
+                piece = w
+        pieces.append(piece)
+        if lines and width(f"{lines[-1]}; {pieces[0]}") <= limit:
+            lines[-1] = f"{lines[-1]}; {pieces[0]}"
+            pieces = pieces[1:]
+        elif lines:
+            lines[-1] += ";"
+        lines += pieces
+    return "\n".join(lines)
+
 
 def fig7(test_episodes: pd.DataFrame, jammer: Sequence[float] | None = None, spread: Spread = "ci") -> Figure:
     """Fig. 7: received data rate (``mean_rate``, bit/s/Hz) vs mission duration T, one line per system, averaged
     over the test runs (500 in the paper) with error bars; nominal jammer only (``jammer`` or each system's most
-    frequent position)."""
-    return _metric_vs_duration(test_episodes, "mean_rate", "Data rate (bit/s/Hz)", "fig7", jammer, spread)
+    frequent position).
+
+    With Baseline 3 (the planner, ``baseline3``: up to ~13 bit/s/Hz against ~1-2 for the paper's systems) beside
+    other systems, two stacked panels sharing T: (a) every system but the planner on its own y scale, so the
+    paper's comparison stays legible, and (b) all systems on one linear scale, so the planner's lead is shown
+    honestly.  Not a broken axis (it hides the planner's rise through the gap) nor a log scale (1-2 would still be
+    a sliver of 1-13)."""
+    return _metric_vs_duration(test_episodes, "mean_rate", "Data rate (bit/s/Hz)", "fig7", jammer, spread,
+                               set_apart=lambda key: key[0] == "baseline3")
 
 
 def fig8(test_episodes: pd.DataFrame, jammer: Sequence[float] | None = None, spread: Spread = "ci") -> Figure:
@@ -142,7 +198,7 @@ def fig9(
         axes[-1].set_xlabel("Finishing distance to destination (m)")
         ax0 = next((a for a in axes if a.lines), axes[0])
         fig.legend(*ax0.get_legend_handles_labels(), loc="outside lower center", ncols=2, frameon=False,
-                   title=_sample_note(df))
+                   title=wrap_note(_sample_note(df)))
     return fig
 
 
@@ -170,7 +226,7 @@ def fig10(test_episodes: pd.DataFrame, jammer: Sequence[float] | None = None) ->
         ax.set_xlabel("Mean finishing distance to destination (m)")
         ax.set_ylabel("Mean data rate (bit/s/Hz)")
         fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2, frameon=False,
-                   title=f"point labels: mission duration T (s); {sample_note(df)}")
+                   title=wrap_note(f"point labels: mission duration T (s); {sample_note(df)}"))
     return fig
 
 

@@ -10,7 +10,7 @@ from matplotlib.ticker import MaxNLocator
 
 from risjam.figures.data import CI_NOTE_SEEDS, bootstrap_curve_ci, require, rows_of
 from risjam.figures.style import PAGE_W, SYSTEMS, new_figure, style
-from risjam.stats.statistics import COLLAPSE_SATURATION, COLLAPSE_WINDOW, convergence_stats
+from risjam.stats.statistics import COLLAPSE_COLUMN, COLLAPSE_SATURATION, COLLAPSE_WINDOW, convergence_stats
 
 
 def running_average(rewards: np.ndarray) -> np.ndarray:
@@ -100,10 +100,11 @@ def _spread_note(peaks: np.ndarray, conv: np.ndarray) -> str:
 
 
 def fig_saturation(train: pd.DataFrame) -> Figure:
-    """Actor saturation over training, from train.csv's ``saturation`` column (not a figure of the paper).
+    """Actor saturation over training, from train.csv's ``accel_saturation`` column, the collapse rule's (not a
+    figure of the paper).
 
     One panel per system with recorded saturation: each seed's trailing mean over the last 100 episodes of the
-    fraction of action components with |mu(s)| >= 0.99 (thin, system colour), their mean over seeds (thick black),
+    fraction of acceleration components with |mu(s)| >= 0.99 (thin, system colour), their mean over seeds (thick black),
     and the collapse rule's level 0.5 (dotted; a seed at or above it over its last 100 episodes is named collapsed by
     ``stats.measures.collapsed_seeds``).  Raises RisjamError when no row has the column recorded (a
     train.csv written before it), so that ``risjam plot`` skips the figure with a notice.
@@ -113,9 +114,10 @@ def fig_saturation(train: pd.DataFrame) -> Figure:
     from risjam.figures.style import system_style
 
     train = require(train, "saturation", "train")
-    if "saturation" not in train.columns or train["saturation"].isna().all():
-        raise RisjamError("saturation: train.csv has no saturation column (written before the diagnostic existed)")
-    train = train[train["saturation"].notna()]
+    if COLLAPSE_COLUMN not in train.columns or train[COLLAPSE_COLUMN].isna().all():
+        raise RisjamError(f"saturation: train.csv has no {COLLAPSE_COLUMN} column (written before the diagnostic "
+                          "existed)")
+    train = train[train[COLLAPSE_COLUMN].notna()]
     keys = systems(train)
     ncols = min(3, len(keys))
     nrows = -(-len(keys) // ncols)
@@ -125,7 +127,7 @@ def fig_saturation(train: pd.DataFrame) -> Figure:
         for ax, key in zip(axes, keys):
             sty = system_style(*key)
             sub = rows_of(train, key)
-            wide = sub.pivot(index="seed", columns="episode", values="saturation").sort_index(axis=1)
+            wide = sub.pivot(index="seed", columns="episode", values=COLLAPSE_COLUMN).sort_index(axis=1)
             episodes = wide.columns.to_numpy()
             trailing = wide.T.rolling(COLLAPSE_WINDOW, min_periods=1).mean().T.to_numpy(float)  # (S, E)
             for row in trailing:

@@ -16,6 +16,12 @@ change only RIS keys (:data:`RIS_ONLY_KEYS`): they cannot change its result.  ``
 one row per (point, system, seed, T) of every complete run under ``<out>/runs`` (this invocation's or an earlier
 one's): the keys swept by any of them as columns, with the value each point used, the test metrics averaged over the
 test episodes, and the median finishing distance (the ζ calibration rule's statistic).
+
+The planner (Baseline 3, ``--systems baseline3-N20``) is swept like a learner over its settings
+(:class:`~risjam.systems.planner.PlannerConfig`, e.g. ``--grid ris_standoff_m=1,5,10,20``): a job plans every T
+(``risjam.systems.untrained.planner_run_dir``: config.json, plans/, no checkpoints) and runs the test protocol;
+``timing.json`` beside them records the seconds of each plan and of the test.  A point's planner keys cannot change a
+learned system, nor its TD3 keys the planner: such a (system, point) is skipped.
 """
 
 from __future__ import annotations
@@ -44,7 +50,9 @@ RIS_ONLY_KEYS = frozenset({"N", "n_x", "n_y", "spacing_wavelengths", "ris_geomet
 
 # --------------------------------------------------------------------------------------------------------- the grid
 def _kind(key: str) -> str:
-    """'scenario' or 'hp' for a sweepable key; unknown keys raise RisjamError."""
+    """'scenario', 'hp' (TD3) or 'planner' (Baseline 3's settings) for a sweepable key; unknown keys raise
+    RisjamError."""
+    from risjam.systems.planner import PlannerConfig
     from risjam.systems.td3 import TD3Config
     from risjam.scenario import FIELD_TYPES
 
@@ -52,13 +60,35 @@ def _kind(key: str) -> str:
         return "scenario"
     if key in {f.name for f in fields(TD3Config)}:
         return "hp"
-    known = [*FIELD_TYPES, "N", *(f.name for f in fields(TD3Config))]
-    raise RisjamError(f"unknown sweep key {key!r}: not a scenario key or a TD3 hyperparameter"
+    if key in {f.name for f in fields(PlannerConfig)}:
+        return "planner"
+    known = [*FIELD_TYPES, "N", *(f.name for f in fields(TD3Config)), *(f.name for f in fields(PlannerConfig))]
+    raise RisjamError(f"unknown sweep key {key!r}: not a scenario key, a TD3 hyperparameter or a planner setting"
                       f"{did_you_mean(key, known)}")
+
+
+def _system_kind(algo: str) -> str:
+    """The kind of setting that acts on a system: 'planner' for Baseline 3, else 'hp'."""
+    from risjam.systems.registry import PLANNED
+
+    return "planner" if algo in PLANNED else "hp"
+
+
+def _settings(items: Mapping[str, str], kind: str) -> dict[str, str]:
+    """The entries of ``items`` that are settings of ``kind`` ('hp' or 'planner'); unknown keys count as 'hp' (the
+    TD3 check names them)."""
+    def kind_of(key: str) -> str:
+        try:
+            return _kind(key)
+        except RisjamError:
+            return "hp"
+
+    return {k: v for k, v in items.items() if kind_of(k) == kind}
 
 
 def parse_axes(items: Iterable[str] | None, option: str) -> dict[str, list[str]]:
     """``["zeta=1,3,10", "N=20,40"]`` -> {"zeta": ["1", "3", "10"], ...}; each value is validated for its key."""
+    from risjam.systems.planner import planner_config
     from risjam.systems.td3 import config_for
     from risjam.scenario import load_scenario
 
@@ -80,6 +110,8 @@ def parse_axes(items: Iterable[str] | None, option: str) -> dict[str, list[str]]
         for v in values:  # the one-line error of every other command, naming key and value
             if kind == "scenario":
                 load_scenario({key: v})
+            elif kind == "planner":
+                planner_config({key: v})
             else:
                 config_for("td3", {key: v})
         axes[key] = values
@@ -94,6 +126,7 @@ def parse_points(items: Iterable[str] | None, option: str = "--point",
                  base_hp: Mapping[str, str] | None = None) -> list[dict[str, str]]:
     """``["paper", "clock=true,terminal=true"]`` -> [{}, {"clock": "true", "terminal": "true"}]; scenario values are
     validated as for ``--grid``, a point's hyperparameters together, over ``base_hp`` (e.g. terminal needs clock)."""
+    from risjam.systems.planner import planner_config
     from risjam.systems.td3 import TD3Config, config_for
 
     bools = {f.name for f in fields(TD3Config) if f.type in (bool, "bool")}
@@ -114,7 +147,8 @@ def parse_points(items: Iterable[str] | None, option: str = "--point",
                 if _kind(key) == "scenario":
                     parse_axes([f"{key}={value}"], option)  # the value checks of --grid
                 point[key] = value.lower() if key in bools else value
-            config_for("td3", {**(base_hp or {}), **{k: v for k, v in point.items() if _kind(k) == "hp"}})
+            config_for("td3", {**_settings(base_hp or {}, "hp"), **_settings(point, "hp")})
+            planner_config({**_settings(base_hp or {}, "planner"), **_settings(point, "planner")})
         if point in out:
             raise RisjamError(f"{option} {item!r} is given twice")
         out.append(point)
@@ -153,7 +187,8 @@ def point_name(point: Mapping[str, str]) -> str:
 # ------------------------------------------------------------------------------------------------------------ jobs
 def sweep_job(algo: str, n: int, scenario_overrides: dict, hp_overrides: dict, profile: dict,
               durations_s: list[float], run_parent: str) -> str:
-    """Train (resuming) and test one (system, point); top-level so that pool workers can run it."""
+    """Train (resuming) and test one (system, point); top-level so that pool workers can run it.  The planner
+    (Baseline 3): plan every T (``hp_overrides`` are its settings; cached plans are reused) and test instead."""
     from risjam.protocol.evaluate import evaluate
     from risjam.storage.rundir import mark_complete
     from risjam.systems.training import train
@@ -162,6 +197,8 @@ def sweep_job(algo: str, n: int, scenario_overrides: dict, hp_overrides: dict, p
     prof = Profile(**{**profile, "seeds": tuple(profile["seeds"]), "durations_s": tuple(profile["durations_s"])})
     scenario = load_scenario({"N": n, **scenario_overrides} if algo != "baseline1" else scenario_overrides)
     parent = Path(run_parent)
+    if _system_kind(algo) == "planner":
+        return _planner_job(scenario, hp_overrides, prof, durations_s, parent)
     run = train(algo, scenario, prof, parent.parent, hp_overrides=hp_overrides, resume=True, progress=False,
                 run_name=parent.name)
     evaluate(run, durations_s, prof.test_episodes, None, prof.trajectory_episodes, run / "test")
@@ -169,15 +206,40 @@ def sweep_job(algo: str, n: int, scenario_overrides: dict, hp_overrides: dict, p
     return str(run)
 
 
+def _planner_job(scenario, settings: Mapping[str, str], prof: Profile, durations_s: Sequence[float],
+                 run_dir: Path) -> str:
+    """The planner's job: ``planner_run_dir`` (a plan per T), the test protocol into ``<run>/test``, timing.json."""
+    from risjam.protocol.evaluate import evaluate
+    from risjam.storage.rundir import mark_complete
+    from risjam.systems.planner import planner_config
+    from risjam.systems.untrained import planner_run_dir
+
+    cfg = planner_config(settings)
+    plan_s: dict[str, float] = {}
+    for dur in durations_s:  # one T at a time, to time each plan (a cached plan: the seconds of this look-up)
+        t0 = time.monotonic()
+        run = planner_run_dir(scenario, run_dir.parent, [dur], cfg, name=run_dir.name)
+        plan_s[f"{dur:g}"] = time.monotonic() - t0
+    t0 = time.monotonic()
+    evaluate(run, durations_s, prof.test_episodes, None, prof.trajectory_episodes, run / "test")
+    test_s = time.monotonic() - t0
+    mark_complete(run / "test")
+    atomic_write_text(run / "timing.json", json.dumps({"plan_s": plan_s, "test_s": test_s,
+                                                       "test_episodes": prof.test_episodes}, indent=2) + "\n")
+    return str(run)
+
+
 def parse_systems(text: str) -> list[tuple[str, int]]:
-    """``"td3-N20,baseline1-N0"`` -> [("td3", 20), ("baseline1", 0)]."""
+    """``"td3-N20,baseline1-N0"`` -> [("td3", 20), ("baseline1", 0)]; the planner is ``baseline3-N<n>``."""
+    from risjam.systems.registry import PLANNED
     from risjam.systems.training import ALGOS
 
     out = []
+    known = [*ALGOS, *PLANNED]
     for name in (s.strip() for s in text.split(",") if s.strip()):
         algo, _, n = name.rpartition("-N")
-        if algo not in ALGOS or not n.isdigit() or (algo == "baseline1") != (n == "0"):
-            raise RisjamError(f"unknown system {name!r}: expected <algo>-N<n> with algo in {list(ALGOS)} "
+        if algo not in known or not n.isdigit() or (algo == "baseline1") != (n == "0"):
+            raise RisjamError(f"unknown system {name!r}: expected <algo>-N<n> with algo in {known} "
                               "(baseline1-N0 has no RIS)")
         if algo != "baseline1":
             from risjam.scenario import load_scenario
@@ -212,8 +274,12 @@ def run_sweep_grid(systems: Sequence[tuple[str, int]], grid: Mapping[str, list[s
     jobs = []
     for p in pts:
         sc = {**base_sc, **{k: v for k, v in p.items() if _kind(k) == "scenario"}}
-        hp = {**base_hp, **{k: v for k, v in p.items() if _kind(k) == "hp"}}
         for algo, n in systems:
+            kind = _system_kind(algo)
+            other = {k for k in p if _kind(k) in ("hp", "planner") and _kind(k) != kind}
+            if other:
+                continue  # TD3 keys cannot change the planner, planner keys no learner
+            hp = {**_settings(base_hp, kind), **{k: v for k, v in p.items() if _kind(k) == kind}}
             if algo == "baseline1" and p and set(p) - set(grid) and set(p) - set(grid) <= RIS_ONLY_KEYS:
                 continue  # a --vary point of RIS-only keys cannot change a system without RIS
             run_parent = out / "runs" / system_name(algo, n) / point_name(p)
@@ -246,12 +312,19 @@ def run_sweep_grid(systems: Sequence[tuple[str, int]], grid: Mapping[str, list[s
 
 # ---------------------------------------------------------------------------------------------------------- gather
 def _recorded_value(config: Mapping[str, Any], key: str) -> str:
-    """The value a run used for a swept key, as text (scenario, alias N, or hyperparameter)."""
+    """The value a run used for a swept key, as text (scenario, alias N, hyperparameter or planner setting)."""
     from risjam.systems.td3 import LEARNER_OPTIONS
 
-    sc, hp = config["scenario"], config["hyperparameters"]
+    sc, hp = config["scenario"], config.get("hyperparameters", {})
     if key == "N":
         return str(int(sc["n_x"]) * int(sc["n_y"]))
+    if key not in sc and (_kind(key) == "planner") != ("planner" in config):
+        return "n.a."  # a planner setting of a learned run, a TD3 key of the planner's (mixed sweeps)
+    if "planner" in config and key not in sc:  # the planner's settings, defaults filled in (legacy ones unrecorded)
+        from risjam.systems.planner import planner_config
+
+        value = getattr(planner_config(config["planner"]), key)
+        return str(value).lower() if isinstance(value, bool) else str(value)
     value = sc[key] if key in sc else hp[key] if key in hp else LEARNER_OPTIONS[key]  # options at default: not written
     return str(value).lower() if isinstance(value, bool) else str(value)
 
@@ -287,7 +360,7 @@ def summarise(out: str | Path, grid_keys: Sequence[str], vary_keys: Sequence[str
                          "episodes": len(g), "mean_rate": g.mean_rate.mean(),
                          "final_distance": float(np.median(g.final_distance)),
                          "mean_final_distance": g.final_distance.mean(), "reached": g.reached.mean(),
-                         "train_episodes": int(config["profile"]["episodes"]),
+                         "train_episodes": int(config.get("profile", {}).get("episodes", 0)),  # planner: 0
                          "goal_radius_m": float(config["scenario"]["goal_radius_m"])})
     df = pd.DataFrame(rows, columns=list(table.columns))
     write_table(df, out / SWEEP_CSV, table)

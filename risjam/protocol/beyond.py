@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -131,10 +132,11 @@ def fly(policy, sim: BatchSim, episodes: int) -> dict[str, np.ndarray]:
         n_seeds, episodes), "final_distance": dist, "reached": (dist <= sim.sc.goal_radius_m).astype(np.int64)}
 
 
-def _standard_sim(algo: str, sc: Scenario) -> BatchSim:
+def _standard_sim(algo: str, sc: Scenario, clock: bool = False) -> BatchSim:
+    """The system's simulator for ``sc``; ``clock``: a policy trained with the clock option sees the remaining time."""
     from risjam.systems.training import make_sim, system_scenario
 
-    return make_sim(algo, system_scenario(algo, sc))
+    return make_sim(algo, system_scenario(algo, sc), clock=clock)
 
 
 def _rows(seeds: Sequence[int], per_ep: Mapping[str, np.ndarray], **cols: Any) -> pd.DataFrame:
@@ -154,6 +156,9 @@ def _write(rows: list[pd.DataFrame], out: str | Path, table: Table, meta: Mappin
         raise RisjamError(f"{table.name}: nothing to write")
     out = Path(out)
     ensure_writable_dir(out)
+    if "runs" in meta:  # relative to the output's parent (results/runs/td3-N20): a record holds no machine path
+        base = out.resolve().parent
+        meta = {**meta, "runs": [os.path.relpath(Path(r).resolve(), base) for r in meta["runs"]]}
     path = write_table(pd.concat(rows, ignore_index=True), out / f"{table.name}.csv", table)
     atomic_write_text(out / f"{table.name}.json", json.dumps(
         {**meta, **({"inputs": dict(inputs)} if inputs is not None else {}),
@@ -174,7 +179,7 @@ def _fly_each(runs: Sequence[Run], settings: Sequence[Any], scenario_of: Callabl
         for setting in settings:
             sc = scenarios[(run.path, setting)]
             policy = _flight_policy(run, sc)
-            per = fly(policy, _standard_sim(run.algo, sc), episodes)
+            per = fly(policy, _standard_sim(run.algo, sc, clock=bool(getattr(policy, "clock", False))), episodes)
             rows.append(_rows(policy.seeds, per, algo=run.system, n_elements=run.n_elements, duration_s=duration_s,
                               **columns_of(run, setting, sc)))
     return rows

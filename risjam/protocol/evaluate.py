@@ -13,6 +13,7 @@ against the run's own (trained) jammer position.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -72,11 +73,11 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
     (``seeds``, ``act``) instead of the run's own (a user's policy, :mod:`risjam.protocol.byo`).  The ``algo``
     column is the run's ``label`` (config.json) when it has one, else :func:`system_name`.
 
-    The tables are ``.csv.gz`` when large (:func:`risjam.storage.schema.write_table`); ``test_config.json`` and ``DONE``
-    go beside them.  The test is built in a hidden directory beside ``out_dir`` (default ``<run>/test``) and put in
-    place whole (:func:`risjam.storage.atomic.install_dir`): a test already there stays intact until the new one is
-    complete, and none of its files (a stale DONE) survives.  This function replaces; :func:`run_test` never
-    replaces unasked.
+    The tables are ``.csv.gz`` when large (:func:`risjam.storage.schema.write_table`); ``test_config.json`` (the
+    settings, :func:`run_name`, provenance) and ``DONE`` go beside them.  The test is built in a hidden directory
+    beside ``out_dir`` (default ``<run>/test``) and put in place whole (:func:`risjam.storage.atomic.install_dir`): a
+    test already there stays intact until the new one is complete, and none of its files (a stale DONE) survives.
+    This function replaces; :func:`run_test` never replaces unasked.
     """
     from risjam.systems.training import load_policy
 
@@ -130,7 +131,7 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
         ep_path = write_table(pd.concat(ep_rows, ignore_index=True), staged / "episodes.csv", TEST_EPISODES)
         st_path = write_table(pd.concat(step_rows, ignore_index=True), staged / "steps.csv", TEST_STEPS)
         meta = {"durations_s": list(map(float, durations_s)), "episodes": episodes, "jammers": jammers,
-                "trajectory_episodes": trajectory_episodes, "run": str(run_dir), **provenance()}
+                "trajectory_episodes": trajectory_episodes, "run": run_name(run_dir), **provenance()}
         atomic_write_text(staged / "test_config.json", json.dumps(meta, indent=2))
         mark_complete(staged)
         install_dir(staged, out)
@@ -140,6 +141,13 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
         shutil.rmtree(staged, ignore_errors=True)
         raise
     return out / ep_path.name, out / st_path.name
+
+
+def run_name(run_dir: str | Path) -> str:
+    """What ``test_config.json`` records as ``run``: the run directory's name, never a machine path (files written
+    before held the path as given, often absolute; readers use only the settings,
+    :meth:`risjam.storage.gather.ProtocolSettings.read`)."""
+    return Path(os.path.abspath(run_dir)).name
 
 
 def protocol_settings(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
@@ -221,12 +229,16 @@ def summary_text(episodes_csv: str | Path) -> str:
 
 
 def planner_run(scenario: Scenario, out_dir: Path, durations_s: Sequence[float], episodes: int, cfg=None,
-                trajectory_episodes: int = 3, log: Callable[[str], None] | None = None) -> Path:
-    """``risjam baseline planner``: ``untrained.planner_run_dir`` (plans, cached), then the test protocol into ``<run>/test``."""
+                trajectory_episodes: int = 3, log: Callable[[str], None] | None = None,
+                label: str | None = None) -> Path:
+    """``risjam baseline planner``: ``untrained.planner_run_dir`` (plans, cached), then the test protocol into
+    ``<run>/test``.  ``label`` (checked by the caller, :func:`risjam.protocol.byo.check_label`) names the system in
+    the tables instead of ``baseline3``; the run directory is then ``<label>-N<n>``."""
     from risjam.systems.untrained import planner_run_dir
 
     if episodes <= 0:
         raise RisjamError("the planner needs episodes > 0 and positive durations")
-    run_dir = planner_run_dir(scenario, out_dir, durations_s, cfg, log=log)
+    name = f"{label}-N{scenario.n_elements}" if label else None
+    run_dir = planner_run_dir(scenario, out_dir, durations_s, cfg, name=name, log=log, label=label)
     evaluate(run_dir, list(durations_s), episodes, None, trajectory_episodes)
     return run_dir

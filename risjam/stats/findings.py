@@ -37,7 +37,8 @@ import pandas as pd
 from risjam.errors import RisjamError
 from risjam.stats.markdown import interval, number, table
 from risjam.stats.statistics import (BOOT_SEED, CI_LEVEL, CSI_FREE_ALGOS, N_BOOT, Term, contrast_stats, crossover,
-                                     episode_counts, is_learned, pick_duration, system_label)
+                                     episode_counts, is_learned, pick_duration, system_label,
+                                     tail_probability)
 from risjam.storage.schema import (BEYOND_TABLES, FINDINGS_CSI, FINDINGS_JAMMER_MOTION, FINDINGS_PHASE_BITS,
                                    FINDINGS_RIS_SIZE, has_table, read_table)
 
@@ -145,7 +146,7 @@ def csi_crossovers(beyond_csi: pd.DataFrame, test_episodes: pd.DataFrame, durati
             x, y, level = levels, curve.mean(axis=(1, 2)), float(ref.mean())
             boot = np.array([_crossing(x, yb, rb) for yb, rb in zip(y_boot, r_boot)])
             single = curve.shape[1] < 2 or (f_learned and ref.shape[1] < 2)
-            a = (1 - CI_LEVEL) / 2
+            a = tail_probability(CI_LEVEL)
             lo, hi = (-np.inf, np.inf) if single else np.quantile(boot, [a, 1 - a], method="inverted_cdf")
             rows.append({"system": system_label(algo, n), "algo": algo, "n_elements": n, "impairment": imp,
                          "free_system": system_label(f_algo, f_n), "free_algo": f_algo, "free_n_elements": f_n,

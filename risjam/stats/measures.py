@@ -14,9 +14,9 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from risjam.stats.statistics import (BOOT_SEED, COLLAPSE_SATURATION, COLLAPSE_WINDOW, N_BOOT, Term, bootstrap_side,
-                                     contrast_stats, convergence_stats, episode_counts, is_learned, ols_slope,
-                                     percentile_ci, spearman, system_label)
+from risjam.stats.statistics import (BOOT_SEED, COLLAPSE_COLUMN, COLLAPSE_SATURATION, COLLAPSE_WINDOW, N_BOOT, Term,
+                                     bootstrap_side, contrast_stats, convergence_stats, episode_counts, is_learned,
+                                     ols_slope, percentile_ci, spearman, system_label)
 from risjam.storage.schema import TRAIN
 
 PAPER_MAX_EPISODE = {"td3 N=20": 654, "td3 N=40": 477, "ddpg N=20": 1607, "ddpg N=40": 2995,
@@ -261,17 +261,18 @@ def seed_spread(train: pd.DataFrame, nominal: pd.DataFrame, duration_s: float = 
 
 def collapsed_seeds(train: pd.DataFrame, window: int = COLLAPSE_WINDOW,
                     threshold: float = COLLAPSE_SATURATION) -> pd.DataFrame:
-    """Name the training seeds whose actor collapsed onto a saturated (bang-bang) policy.
+    """Name the training seeds whose actor collapsed onto a saturated (bang-bang) flight.
 
-    Rule: a seed is *collapsed* when the mean of train.csv's ``saturation`` (the fraction of (slot, action component)
-    with |mu(s)| >= 0.99) over its last ``window`` episodes is >= ``threshold``: then most of its actions sit at the
-    bounds, where tanh' <= 0.02 and the actor barely learns (the committed runs' creeping seeds fly one identical
-    flight at V_min).  One row per (system, seed): ``last_saturation`` (NaN when train.csv predates the column) and
-    ``collapsed`` (False when undetermined)."""
+    Rule: a seed is *collapsed* when the mean of train.csv's ``accel_saturation`` (the fraction of (slot, acceleration
+    component) with |mu(s)| >= 0.99) over its last ``window`` episodes is >= ``threshold``: then most of its
+    accelerations sit at the bounds, where tanh' <= 0.02 and the actor barely learns (the committed runs' creeping
+    seeds fly one identical flight at V_min).  The phases are left out: a phase at ±π is one phase, and every seed of
+    the TD3 ablation saturates its phases (mean ``saturation`` 0.81-0.96), arriving or not.  One row per (system,
+    seed): ``last_saturation`` (NaN when train.csv predates the column) and ``collapsed`` (False when undetermined)."""
     rows = []
     for (algo, n, seed), g in train.groupby(["algo", "n_elements", "seed"], sort=True):
         last = g[g.episode > g.episode.max() - window]
-        sat = last["saturation"] if "saturation" in last else pd.Series(dtype=float)
+        sat = last[COLLAPSE_COLUMN] if COLLAPSE_COLUMN in last else pd.Series(dtype=float)
         value = float(sat.mean()) if sat.notna().all() and len(sat) else float("nan")
         rows.append({"algo": algo, "n_elements": int(n), "seed": int(seed), "episodes": len(last),
                      "last_saturation": value, "collapsed": bool(value >= threshold)})

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
 import pandas as pd
 
 from risjam.stats import findings as fd
@@ -138,6 +139,11 @@ def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = 
     for name, df in findings.items():  # only for the beyond experiments that were run
         if df is not None:
             paths[name] = write_table(df, out_dir / f"{name}.csv", FINDINGS_TABLES[name])
+    tables["ris_proximity"] = proximity(results)
+    if tables["ris_proximity"] is not None:
+        from risjam.storage.schema import RIS_PROXIMITY
+
+        paths["ris_proximity"] = write_table(tables["ris_proximity"], out_dir / "ris_proximity.csv", RIS_PROXIMITY)
     md = out_dir / "claims.md"
     atomic_write_text(md, claims_markdown(tables))
     paths["markdown"] = md
@@ -160,8 +166,61 @@ def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, ob
     ``findings.compute``'s output, if done already)."""
     verdicts = claims_markdown(tables if tables is not None else compute(results, n_boot))
     beyond = fd.tables_markdown(findings if findings is not None else fd.compute(results, n_boot))
+    prox = tables.get("ris_proximity") if tables is not None and "ris_proximity" in tables else proximity(results)
     return (verdicts + "\n## Beyond the paper\n\n" + beyond
-            + "\n## Measured tables\n\n" + to_markdown(measure(results)))
+            + "\n## Measured tables\n\n" + to_markdown(measure(results)) + proximity_markdown(prox))
+
+
+def proximity(results: str | Path) -> pd.DataFrame | None:
+    """Where each system earns its rate: ``findings.ris_proximity`` of the gathered per-slot test trajectories at the
+    nominal jammer, with q_R from ``landmarks.csv``; None without either table."""
+    from risjam.storage.gather import gathered_table
+    from risjam.storage.schema import LANDMARKS, has_table, read_table
+
+    results = Path(results)
+    if not has_table(results / "landmarks.csv"):
+        return None
+    ris = read_table(results / "landmarks.csv", LANDMARKS).set_index("name")
+    steps = gathered_table(results, "test_steps")
+    if steps is None or "ris" not in ris.index:
+        return None
+    return fd.ris_proximity(steps, ris.loc["ris", ["x", "y", "z"]].to_numpy(float))
+
+
+def far_field_distance_m(n_x: int, n_y: int, spacing_wavelengths: float, rho_db: float) -> tuple[float, float]:
+    """2D²/λ of an n_x × n_y array (D its diagonal, (n_x d, n_y d)) in wavelengths, and in metres at the carrier whose
+    free-space loss at 1 m is ρ, (λ/4π)² = ρ: λ = 4π √ρ (ρ = −30 dB: λ = 0.397 m, ≈ 755 MHz)."""
+    d2 = (n_x * spacing_wavelengths) ** 2 + (n_y * spacing_wavelengths) ** 2  # D² in λ²
+    lam = 4 * np.pi * 10 ** (rho_db / 20)
+    return 2 * d2, 2 * d2 * lam
+
+
+def far_field_text() -> str:
+    """The far-field distances of the paper's two arrays (5 × 4, 5 × 8) on the shipped scenario."""
+    from risjam.scenario import load_scenario
+
+    sc = load_scenario()
+    lam_m = 4 * np.pi * 10 ** (sc.rho_db / 20)
+    parts = []
+    for n_y in (4, 8):
+        wl, m = far_field_distance_m(sc.n_x, n_y, sc.spacing_wavelengths, sc.rho_db)
+        parts.append(f"{wl:.1f} λ = {m:.1f} m for N = {sc.n_x * n_y} ({sc.n_x} × {n_y})")
+    return (" and ".join(parts) + f" at λ = {lam_m:.3f} m ({299.792458 / lam_m:.0f} MHz), the carrier at which "
+            f"ρ = {sc.rho_db:g} dB at 1 m is the free-space loss")
+
+
+def proximity_markdown(prox: pd.DataFrame | None, duration_s: float = 30.0) -> str:
+    """The table of :func:`proximity` at T = ``duration_s``, one row per system and seed ("" when absent)."""
+    if prox is None or prox.empty:
+        return ""
+    at = prox[np.isclose(prox.duration_s, duration_s)]
+    rows = [[system_label(r.algo, r.n_elements), r.seed, r.episodes, f"{r.closest_m:.2f}",
+             *(f"{getattr(r, f'share_{d}m'):.2f}" for d in fd.PROXIMITY_RADII_M)] for r in at.itertuples(index=False)]
+    head = ["system", "seed", "episodes", "closest to q_R (m)",
+            *(f"rate share within {d} m" for d in fd.PROXIMITY_RADII_M)]
+    return (f"\n### Where each system earns its rate (T = {duration_s:g} s, nominal jammer, the trajectory episodes of "
+            f"the test)\n\nThe far-field array model needs d ≳ 2D²/λ: {far_field_text()}. Every row: "
+            "ris_proximity.csv.\n\n" + table(head, rows) + "\n")
 
 
 def splice_report(report: str | Path, block: str) -> Path:

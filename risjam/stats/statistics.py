@@ -20,8 +20,9 @@ import pandas as pd
 BOOT_SEED = 20240607
 N_BOOT = 2000
 CI_LEVEL = 0.95
-#: the collapse rule of ``measures.collapsed_seeds``: mean ``saturation`` over a seed's last 100 episodes >= 0.5
-COLLAPSE_WINDOW, COLLAPSE_SATURATION = 100, 0.5
+#: the collapse rule of ``measures.collapsed_seeds``: mean ``accel_saturation`` (train.csv: the fraction of the
+#: episode's (slot, acceleration component) with |mu(s)| >= 0.99) over a seed's last 100 episodes >= 0.5
+COLLAPSE_COLUMN, COLLAPSE_WINDOW, COLLAPSE_SATURATION = "accel_saturation", 100, 0.5
 #: the CSI-free systems (Fig. 12's horizontal references, the findings' CSI crossover): they need no CSI of the
 #: jammer's links (TD3 learns the phases from the SINR; the co-phased straight flight aligns the BS path only)
 CSI_FREE_ALGOS = ("td3", "straight-cophase")
@@ -65,6 +66,12 @@ def iqm(x: Sequence[float]) -> float:
     v = np.sort(np.asarray(x, float))
     k = int(0.25 * v.size)
     return float(v[k:v.size - k].mean())
+
+
+def tail_probability(level: float = CI_LEVEL) -> float:
+    """(1 - level) / 2 rounded to 12 decimals: 0.025 for 95 %, where the float expression gives 0.025000000000000022,
+    which moves an order-statistic quantile (``method="inverted_cdf"``, 2000 replicates) by one replicate."""
+    return round((1.0 - level) / 2.0, 12)
 
 
 def percentile_ci(replicates: np.ndarray, level: float = CI_LEVEL) -> tuple[float, float]:

@@ -62,11 +62,12 @@ TRAIN = Table(
         # collapse diagnostics, optional (NaN when read from a file written before them, e.g. the committed results);
         # saturation counts |mu| >= 0.99, i.e. pre-tanh |x| >= 2.65, of the noise-free actor output, in warm-up too
         "saturation": "float64",  # fraction of the episode's (slot, action component) with abs(mu(s)) >= 0.99, in [0, 1]
+        "accel_saturation": "float64",  # the same over the 3 acceleration components only (the collapse rule's column)
         "closest_ris_m": "float64",  # closest approach to the RIS: min over slots t = 1..T_w of ‖q_t − q_R‖, m
     },
     ("algo", "n_elements", "seed", "episode"),
     "One row per (system, seed, training episode).",
-    optional=("saturation", "closest_ris_m"),
+    optional=("saturation", "accel_saturation", "closest_ris_m"),
 )
 
 TEST_EPISODES = Table(
@@ -610,4 +611,33 @@ RIS_PROXIMITY = Table(
     },
     ("algo", "n_elements", "seed", "duration_s"),
     "Per system, seed and T: the flight's closest approach to the RIS and the share of its rate earned near it.",
+)
+
+# --- Baseline 3 with a RIS stand-off (risjam.stats.standoff; results/sensitivity/standoff/standoff.csv) ---
+STANDOFF = Table(
+    "standoff",
+    {
+        "plan": "string",  # sweep (results/sensitivity/standoff/runs) or committed (results/runs/baseline3-N20)
+        "standoff_m": "float64",  # the plan's stand-off from q_R: max(standoff_m, ris_standoff_m) of its settings, m
+        "duration_s": "float64",  # mission duration T
+        "planner_rate": "float64",  # the plan's mean rate over the test episodes at the nominal jammer (bit/s/Hz)
+        "planner_ci_lo": "float64",  # 95 % CI of planner_rate (percentile of its episode bootstrap)
+        "planner_ci_hi": "float64",
+        "planner_episodes": "int64",  # test episodes behind planner_rate
+        "planner_reached": "float64",  # the plan's fraction of test episodes ending within the goal radius (1b)
+        "closest_m": "float64",  # the plan's closest approach to q_R over its trajectory episodes and slots, m
+        "share_within_10m": "float64",  # share of the plan's summed rate earned in slots within 10 m of q_R
+        "system": "string",  # a learned committed system measured against this plan
+        "algo": "string",
+        "n_elements": "int64",
+        "seeds": "int64",
+        "rate": "float64",  # its mean rate over seeds and the same test episodes (bit/s/Hz)
+        "fraction": "float64",  # rate / planner_rate (the optimality gap, risjam.stats.measures.optimality_gap)
+        "ci_lo": "float64",  # 95 % two-stage bootstrap CI of the fraction (seeds, then paired test episodes)
+        "ci_hi": "float64",
+        "reached": "float64",  # its fraction of test episodes ending within the goal radius (1b)
+    },
+    ("plan", "standoff_m", "duration_s", "system"),
+    "Per Baseline 3 plan (sweep or committed), RIS stand-off, T and learned system: the plan's rate and where it "
+    "earns it, and the system's rate as a fraction of the plan's.",
 )

@@ -9,8 +9,10 @@ option of :class:`~risjam.systems.td3.TD3Config` asks otherwise (``clock``: the 
 ``terminal``: the last slot's transition is stored as terminal; ``reward_scale``).
 
 Collapse diagnostics per (seed, episode) in train.csv: ``saturation``, the fraction of the slots' action components
-with |mu(s)| >= :data:`SATURATION_LEVEL` (the noise-free actor output, evaluated in warm-up too), and
-``closest_ris_m``, min over slots t = 1..T_w of ||q_t - q_R|| (NaN for a sim without a scenario, e.g. a test toy).
+with |mu(s)| >= :data:`SATURATION_LEVEL` (the noise-free actor output, evaluated in warm-up too);
+``accel_saturation``, the same over the three acceleration components only (the collapse rule's column: saturated
+phases are harmless, a saturated acceleration is the bang-bang flight); and ``closest_ris_m``, min over slots
+t = 1..T_w of ||q_t - q_R|| (NaN for a sim without a scenario, e.g. a test toy).
 
 Run directory (docs/CONTRACTS.md): ``config.json``, ``train.csv`` (schema TRAIN, rewritten atomically at every
 checkpoint), ``checkpoints/latest.pt`` (everything needed to resume bit-exactly at an episode boundary), ``policy.pt``
@@ -157,10 +159,13 @@ def run_episode(agent: TD3Ensemble, sim, episode: int, n_steps: int, warmup_step
     q_ris = getattr(getattr(sim, "sc", None), "q_ris", None)  # None: a toy or wrapped sim without a scenario
     closest_ris = np.full(S, np.inf if q_ris is not None else np.nan)
     saturated = torch.zeros(S, dtype=torch.float64)  # saturated (slot, component) pairs of mu(s)
+    saturated_accel = torch.zeros(S, dtype=torch.float64)  # the same, acceleration components (the last 3) only
     target = noise.get("target")
     for t in range(n_steps):
         mu = agent.act(obs.unsqueeze(1))[:, 0]  # noise-free mu(s), in warm-up too (the saturation diagnostic)
-        saturated += (mu.abs() >= SATURATION_LEVEL).sum(dim=1)
+        at_bound = mu.abs() >= SATURATION_LEVEL
+        saturated += at_bound.sum(dim=1)
+        saturated_accel += at_bound[:, -3:].sum(dim=1)
         if state.global_step < warmup_steps:
             action = noise["uniform_action"][t]
         else:
@@ -191,7 +196,8 @@ def run_episode(agent: TD3Ensemble, sim, episode: int, n_steps: int, warmup_step
     return [
         {"seed": s, "episode": episode, "episode_reward": float(ep_reward[i]), "mean_rate": float(ep_rate[i] / n_steps),
          "final_distance": float(distance[i]), "steps": n_steps,
-         "saturation": float(saturated[i]) / (n_steps * agent.act_dim), "closest_ris_m": float(closest_ris[i])}
+         "saturation": float(saturated[i]) / (n_steps * agent.act_dim),
+         "accel_saturation": float(saturated_accel[i]) / (n_steps * 3), "closest_ris_m": float(closest_ris[i])}
         for i, s in enumerate(agent.seeds)
     ]
 
@@ -340,7 +346,7 @@ def train(
     ensure_writable_dir(out_dir)
 
     torch.set_num_threads(1)  # small MLPs are overhead-bound: one thread per process is fastest (and deterministic)
-    sim = make_sim(algo, sc, clock=True) if cfg.clock else make_sim(algo, sc)
+    sim = make_sim(algo, sc, clock=cfg.clock)
     agent = TD3Ensemble(sim.obs_dim, sim.action_dim, cfg, profile.seeds)
     config = _config_dict(algo, sc, profile, cfg, sim.obs_dim, sim.action_dim)
     config.update({"label": label} if label != system else {})

@@ -4,9 +4,10 @@ The planner and the references compute policies and plans; this module gives the
 
 * :func:`reference_run`: ``<out>/<algo>-N<n>/`` with ``config.json`` (algo, n_elements, obs/act dims, scenario,
   description, provenance) and ``DONE`` (nothing to train);
-* :func:`planner_run_dir`: ``<out>/baseline3-N<n>/`` with ``config.json`` (algo, n_elements, scenario, planner
-  settings, provenance), ``plans/T<T>.npz`` for the given durations (:func:`cached_plan`) and ``DONE``;
-  ``risjam.protocol.evaluate.planner_run`` adds the test protocol (``risjam baseline planner``);
+* :func:`planner_run_dir`: ``<out>/baseline3-N<n>/`` (or ``<label>-N<n>/``) with ``config.json`` (algo,
+  n_elements, scenario, planner settings, the label if any, provenance), ``plans/T<T>.npz`` for the given
+  durations (:func:`cached_plan`) and ``DONE``; ``risjam.protocol.evaluate.planner_run`` adds the test protocol
+  (``risjam baseline planner``);
 * :func:`flight_policy`: the fresh flight policy of a non-learned run for one test rollout (the planner's from its
   plan cache: a cached plan whose scenario and settings match is reused, otherwise it plans and caches).
 
@@ -96,8 +97,9 @@ def cached_plan(sc: Scenario, run_dir: Path, cfg=None, log: Log | None = None):
 
 
 def planner_run_dir(scenario: Scenario, out_dir: str | Path, durations_s: Sequence[float], cfg=None,
-                    name: str | None = None, log: Log | None = None) -> Path:
-    """Write ``<out>/baseline3-N<N>/`` (config.json, a plan per duration, DONE) and return it; no test."""
+                    name: str | None = None, log: Log | None = None, label: str | None = None) -> Path:
+    """Write ``<out>/<name or baseline3-N<N>>/`` (config.json, a plan per duration, DONE) and return it; no test.
+    ``label``: recorded in config.json, it names the system in the test tables (as a trained run's ``--label``)."""
     import torch
 
     from risjam.systems.planner import ALGO, PlannerConfig
@@ -110,7 +112,8 @@ def planner_run_dir(scenario: Scenario, out_dir: str | Path, durations_s: Sequen
     if not durations_s or any(not t > 0 for t in durations_s):
         raise RisjamError("the planner needs positive durations")
     run_dir = ensure_writable_dir(Path(out_dir) / (name or f"{ALGO}-N{scenario.n_elements}"))
-    config = {"algo": ALGO, "n_elements": scenario.n_elements, "scenario": scenario.to_dict(), "planner": cfg.to_dict()}
+    config = {"algo": ALGO, "n_elements": scenario.n_elements, "scenario": scenario.to_dict(), "planner": cfg.to_dict(),
+              **({"label": label} if label else {})}
     old = _read_run_config(run_dir)
     if {k: old.get(k) for k in config} != config:  # re-created identically: leave an unchanged config.json alone
         write_config(run_dir, config)
