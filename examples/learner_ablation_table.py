@@ -46,7 +46,7 @@ def per_seed(system: str, run: Path) -> list[dict]:
 def main(results: Path) -> pd.DataFrame:
     learner = results / "sensitivity/learner/runs/td3-N20"
     rows = [r for p, name in POINTS for r in per_seed(f"td3 N=20 {name} (1500 ep)", learner / p)]
-    ddpg = results / "sensitivity/learner/runs/ddpg-N20"
+    ddpg = results / "sensitivity/learner-ddpg/runs/ddpg-N20"
     rows += [r for p, name in DDPG_POINTS if (ddpg / p / "DONE").exists()
              for r in per_seed(f"ddpg N=20 {name} (1500 ep)", ddpg / p)]
     rows += per_seed("td3 N=20 paper (3000 ep, committed)", results / "runs/td3-N20")
