@@ -247,13 +247,9 @@ def test_committed_records_hold_no_machine_path():
 
 
 def test_committed_results_are_light():
-    """results/ under 80 MB in all (the clone's weight; GitHub's per-file limits are the test above).
-
-    The budget: the reproduction took 57 MB in the light layout (from 265 MB), the learner ablation and the planner's
-    stand-off sweep 3.4 MB more; a regeneration rewrites the same files, and 80 MB leaves room for the planned
-    experiments (the bounded-model re-test) at the same density."""
+    """results/ under 60 MB in all, the next regeneration included (it rewrites the same files)."""
     sizes = _tracked_results_sizes()
-    assert sum(sizes.values()) < 80e6, f"results/ holds {sum(sizes.values()) / 1e6:.1f} MB"
+    assert sum(sizes.values()) < 60e6, f"results/ holds {sum(sizes.values()) / 1e6:.1f} MB"
 
 
 # ------------------------------------------------------------------------------------------------- safe loading
