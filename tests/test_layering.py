@@ -4,6 +4,7 @@ import each other, directly or through others.  Parsed with ast, so lazy imports
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -29,11 +30,17 @@ def module_name(path: Path, package: Path = PACKAGE) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+@functools.lru_cache(maxsize=None)
+def _modules(package: Path) -> frozenset[str]:
+    """Every module name of the package (listed once per package, not once per file parsed)."""
+    return frozenset(module_name(p, package) for p in package.rglob("*.py"))
+
+
 def imported_modules(path: Path, package: Path = PACKAGE) -> list[str]:
     """Every risjam module named by an import statement of ``path`` (``from a import b`` names ``a.b`` when that is
     a module of the package, else ``a``)."""
     tree = ast.parse(path.read_text(), filename=str(path))
-    modules = {module_name(p, package) for p in package.rglob("*.py")}
+    modules = _modules(package)
     names = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):

@@ -16,9 +16,9 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from risjam.figures.data import at_duration, bootstrap_mean_ci, nominal_rows, require, rows_of, summarize, systems
+from risjam.figures.data import bootstrap_mean_ci, nominal_rows, require, rows_of, summarize, systems
 from risjam.figures.style import PAGE_W, new_figure, style, system_style
-from risjam.stats.statistics import CSI_FREE_ALGOS, crossover, pick_duration
+from risjam.stats.statistics import CSI_FREE_ALGOS, at_duration, crossover, pick_duration
 
 _RATE = "Data rate (bit/s/Hz)\n(mean ± 95% bootstrap CI)"
 _DIST = "Finishing distance (m)\n(mean ± 95% bootstrap CI)"

@@ -46,10 +46,6 @@ def rows_of(df: pd.DataFrame, key: tuple[str, int]) -> pd.DataFrame:
     return df[(df["algo"] == key[0]) & (df["n_elements"] == key[1])]
 
 
-def at_duration(df: pd.DataFrame, duration_s: float) -> pd.DataFrame:
-    return df[np.isclose(df["duration_s"].to_numpy(float), duration_s, atol=_ATOL)]
-
-
 def at_jammer(df: pd.DataFrame, jammer: Sequence[float]) -> pd.DataFrame:
     jx, jy = float(jammer[0]), float(jammer[1])
     ok = np.isclose(df["jammer_x"].to_numpy(float), jx, atol=_ATOL) & np.isclose(

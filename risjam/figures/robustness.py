@@ -14,7 +14,6 @@ from matplotlib.figure import Figure
 
 from risjam.errors import RisjamError
 from risjam.figures.data import (
-    at_duration,
     at_jammer,
     bootstrap_mean_ci,
     jammer_positions,
@@ -25,9 +24,9 @@ from risjam.figures.data import (
     systems,
 )
 from risjam.figures.style import PAGE_W, new_figure, style, system_style
+from risjam.stats.statistics import at_duration, pick_duration
 
 ROBUST_ALGOS = ("td3", "ddpg")
-NOMINAL_T = 30.0
 
 
 def fig11(test_episodes: pd.DataFrame, landmarks: pd.DataFrame | None = None,
@@ -47,8 +46,7 @@ def fig11(test_episodes: pd.DataFrame, landmarks: pd.DataFrame | None = None,
     if len(off) == 0:
         raise RisjamError("fig11: no test_episodes rows with a jammer position other than the nominal "
                           f"({nominal[0]:g}, {nominal[1]:g})")
-    if duration_s is None:
-        duration_s = NOMINAL_T if len(at_duration(off, NOMINAL_T)) else float(off["duration_s"].max())
+    duration_s = pick_duration(off, duration_s)
     df = at_duration(df, duration_s)
     others = [p for p in jammer_positions(at_duration(off, duration_s))]
     positions = [nominal, *others]

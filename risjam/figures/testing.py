@@ -20,8 +20,9 @@ from matplotlib.font_manager import FontProperties
 from matplotlib.textpath import TextToPath
 
 from risjam.errors import RisjamError
-from risjam.figures.data import at_duration, nominal_rows, require, rows_of, summarize, systems
+from risjam.figures.data import nominal_rows, require, rows_of, summarize, systems
 from risjam.figures.style import COLUMN_W, RC, new_figure, style, system_style
+from risjam.stats.statistics import at_duration
 
 Spread = Literal["ci", "std"]
 _SPREAD_NOTE = {"ci": "mean ± 95% bootstrap CI", "std": "mean ± 1 std"}

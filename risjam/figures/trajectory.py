@@ -15,7 +15,6 @@ from matplotlib.ticker import MaxNLocator
 
 from risjam.errors import RisjamError
 from risjam.figures.data import (
-    at_duration,
     landmark_jammer,
     nominal_rows,
     require,
@@ -23,8 +22,8 @@ from risjam.figures.data import (
     systems,
 )
 from risjam.figures.style import COLUMN_W, new_figure, style, system_style
+from risjam.stats.statistics import at_duration, pick_duration
 
-NOMINAL_T = 30.0
 
 # Caption of Figs. 5/6: green/red dots start/destination, orange/yellow triangles BS/jammer, blue square RIS.
 LANDMARK_STYLE = {
@@ -45,9 +44,7 @@ def seed_episodes(
     Returns the duration used and ``{system: {seed: rows sorted by t}}`` (seeds ascending); systems without such rows
     are skipped.
     """
-    if duration_s is None:
-        durations = sorted(test_steps["duration_s"].unique())
-        duration_s = NOMINAL_T if len(at_duration(test_steps, NOMINAL_T)) else float(durations[-1])
+    duration_s = pick_duration(test_steps, duration_s)
     jam = landmark_jammer(landmarks)
     out: dict[tuple[str, int], dict[int, pd.DataFrame]] = {}
     for key in systems(test_steps):

@@ -315,17 +315,19 @@ def _recorded_value(config: Mapping[str, Any], key: str) -> str:
     """The value a run used for a swept key, as text (scenario, alias N, hyperparameter or planner setting)."""
     from risjam.systems.td3 import LEARNER_OPTIONS
 
-    sc, hp = config["scenario"], config.get("hyperparameters", {})
+    sc, hp, planned = config["scenario"], config.get("hyperparameters", {}), "planner" in config
     if key == "N":
         return str(int(sc["n_x"]) * int(sc["n_y"]))
-    if key not in sc and (_kind(key) == "planner") != ("planner" in config):
+    if key in sc:
+        value = sc[key]
+    elif (_kind(key) == "planner") != planned:
         return "n.a."  # a planner setting of a learned run, a TD3 key of the planner's (mixed sweeps)
-    if "planner" in config and key not in sc:  # the planner's settings, defaults filled in (legacy ones unrecorded)
+    elif planned:  # the planner's settings, defaults filled in (legacy ones unrecorded)
         from risjam.systems.planner import planner_config
 
         value = getattr(planner_config(config["planner"]), key)
-        return str(value).lower() if isinstance(value, bool) else str(value)
-    value = sc[key] if key in sc else hp[key] if key in hp else LEARNER_OPTIONS[key]  # options at default: not written
+    else:
+        value = hp[key] if key in hp else LEARNER_OPTIONS[key]  # options at default: not written
     return str(value).lower() if isinstance(value, bool) else str(value)
 
 

@@ -187,12 +187,16 @@ def proximity(results: str | Path) -> pd.DataFrame | None:
     return fd.ris_proximity(steps, ris.loc["ris", ["x", "y", "z"]].to_numpy(float))
 
 
+def carrier_wavelength_m(rho_db: float) -> float:
+    """The wavelength at which ρ (dB) at 1 m is the free-space loss, (λ/4π)² = ρ: λ = 4π √ρ (−30 dB: 0.397 m)."""
+    return 4 * np.pi * 10 ** (rho_db / 20)
+
+
 def far_field_distance_m(n_x: int, n_y: int, spacing_wavelengths: float, rho_db: float) -> tuple[float, float]:
-    """2D²/λ of an n_x × n_y array (D its diagonal, (n_x d, n_y d)) in wavelengths, and in metres at the carrier whose
-    free-space loss at 1 m is ρ, (λ/4π)² = ρ: λ = 4π √ρ (ρ = −30 dB: λ = 0.397 m, ≈ 755 MHz)."""
+    """2D²/λ of an n_x × n_y array (D its diagonal, (n_x d, n_y d)) in wavelengths, and in metres at the carrier of
+    :func:`carrier_wavelength_m`."""
     d2 = (n_x * spacing_wavelengths) ** 2 + (n_y * spacing_wavelengths) ** 2  # D² in λ²
-    lam = 4 * np.pi * 10 ** (rho_db / 20)
-    return 2 * d2, 2 * d2 * lam
+    return 2 * d2, 2 * d2 * carrier_wavelength_m(rho_db)
 
 
 def far_field_text() -> str:
@@ -200,7 +204,7 @@ def far_field_text() -> str:
     from risjam.scenario import load_scenario
 
     sc = load_scenario()
-    lam_m = 4 * np.pi * 10 ** (sc.rho_db / 20)
+    lam_m = carrier_wavelength_m(sc.rho_db)
     parts = []
     for n_y in (4, 8):
         wl, m = far_field_distance_m(sc.n_x, n_y, sc.spacing_wavelengths, sc.rho_db)

@@ -214,11 +214,16 @@ def convergence_stats(episodes: np.ndarray, rewards: np.ndarray) -> dict[str, fl
 
 
 # -------------------------------------------------------------------------------------------------- curves and T
+def at_duration(df: pd.DataFrame, duration_s: float) -> pd.DataFrame:
+    """The rows of ``df`` at mission duration ``duration_s`` (float keys read from CSV: within 1e-6 s)."""
+    return df[np.isclose(df["duration_s"].to_numpy(float), duration_s, atol=_ATOL)]
+
+
 def pick_duration(df: pd.DataFrame, duration_s: float | None = None) -> float:
     """``duration_s`` if given, else 30 s when present, else the largest T of ``df``."""
     if duration_s is not None:
         return float(duration_s)
-    return NOMINAL_T if np.isclose(df["duration_s"].to_numpy(float), NOMINAL_T, atol=_ATOL).any() else float(df["duration_s"].max())
+    return NOMINAL_T if len(at_duration(df, NOMINAL_T)) else float(df["duration_s"].max())
 
 
 def crossover(x: Sequence[float], y: Sequence[float], level: float) -> float | None:
