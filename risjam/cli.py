@@ -484,7 +484,7 @@ def reproduce_all_cmd(
     systems: Optional[str] = typer.Option(None, "--systems",
                                           help="Subset, e.g. td3-N20,baseline1-N0 (default: all)."),
     beyond: bool = typer.Option(True, "--beyond/--no-beyond",
-                                help="Run the beyond-the-paper experiments (Figs 12-15) on the gathered runs."),
+                                help="Run the beyond-the-paper experiments (Figs 12-16) on the gathered runs."),
     experiments: Optional[str] = typer.Option(None, "--experiments",
                                               help="Beyond experiments to run, e.g. csi,ris-size (default: all of "
                                               "csi, phase-bits, jammer-motion, ris-size)."),
@@ -557,7 +557,7 @@ def sweep_cmd(
 
 
 beyond_app = typer.Typer(no_args_is_help=True,
-                         help="Beyond the paper: test-time experiments on trained runs, one CSV each (Figs 12-15).")
+                         help="Beyond the paper: test-time experiments on trained runs, one CSV each (Figs 12-16).")
 app.add_typer(beyond_app, name="beyond")
 ResultsOpt = Annotated[Path, typer.Option("--results", help="A results directory (its complete runs/*) or one run "
                                                             "directory.")]
@@ -571,7 +571,8 @@ DurationOpt = Annotated[float, typer.Option("--duration", help="Mission duration
 
 def _beyond(name: str, results: Path, runs: Optional[List[Path]], out: Optional[Path], episodes: int,
             duration: float, **kw) -> None:
-    from risjam.protocol.beyond import EXPERIMENTS, default_out
+    from risjam.protocol.beyond import default_out
+    from risjam.protocol.experiments import EXPERIMENTS
 
     _positive_count(episodes, "--episodes", "test episodes")
     if not duration > 0:
@@ -674,6 +675,33 @@ def beyond_ris_size_cmd(
         load_scenario(n_x=nx, n_y=ny)  # one-line error naming n_x / n_y
     refs = _values(references, "--references", str, "a reference system") if references.strip() else []
     _beyond("ris-size", results, run, out, episodes, duration, shapes=parsed, references=refs)
+
+
+@beyond_app.command("validity")
+@user_errors
+def beyond_validity_cmd(
+    distance: Annotated[float, typer.Option("--distance", help="The R-U distance bound ris_min_distance_m, m.")] = 10.0,
+    evm: Annotated[float, typer.Option("--evm", help="The transceiver EVM kappa (0.08 = 8 %).")] = 0.08,
+    noise_dbm: Annotated[float, typer.Option("--noise-dbm", help="The noise power sigma^2, dBm.")] = -109.0,
+    grid: Annotated[str, typer.Option("--grid-durations", help="Durations T (s) at which all bounds together are "
+                                      "also flown, for the claims' systems.")] = "5,10,15,20,25,30,35,40",
+    replan: Annotated[bool, typer.Option("--replan/--no-replan", help="Re-plan Baseline 3 under each model.")] = True,
+    results: ResultsOpt = Path("results"),
+    run: RunOpt = None,
+    out: BeyondOutOpt = None,
+    episodes: BeyondEpisodesOpt = 500,
+    duration: DurationOpt = 30.0,
+) -> None:
+    """Fig 16: every system re-tested under each physical bound of the model and all of them; writes
+    beyond_validity.csv."""
+    from risjam.scenario import load_scenario
+
+    bounds = {"distance": {"ris_min_distance_m": distance}, "evm": {"evm": evm}, "noise": {"noise_dbm": noise_dbm}}
+    for keys in bounds.values():
+        load_scenario(**keys)  # one-line error naming the key before any rollout
+    durations = _values(grid, "--grid-durations", _positive, "a positive duration") if grid.strip() else []
+    _beyond("validity", results, run, out, episodes, duration, bounds=bounds, grid_durations=durations,
+            replan=replan)
 
 
 results_app = typer.Typer(no_args_is_help=True, help="Maintain a results directory (the committed reproduction).")

@@ -241,7 +241,7 @@ def test_planner_ris_standoff_binds_and_holds():
     the plan passes closer (the constraint binds).  Bug caught: the setting not reaching the constraints, or the
     RIS stand-off taken as standoff_m."""
     sc = load_scenario(SMALL)
-    free = P.plan(sc, P.planner_config(SMALL_CFG))
+    free = P.plan(sc, P.planner_config({**SMALL_CFG, "ris_standoff_m": "0"}))  # the 1 m of standoff_m alone
     held = P.plan(sc, P.planner_config({**SMALL_CFG, "ris_standoff_m": "4"}))
     d_free = np.linalg.norm(free.positions - sc.q_ris, axis=1).min()
     d_held = np.linalg.norm(held.positions - sc.q_ris, axis=1).min()
@@ -251,14 +251,17 @@ def test_planner_ris_standoff_binds_and_holds():
 
 
 def test_records_made_before_the_new_keys_still_match():
-    """A plan recorded without the new scenario keys / planner setting matches today's defaults (so the committed
-    plan cache stays valid).  Bug caught: a legacy value that differs from the default, or a record without the keys
-    read as a mismatch."""
+    """A plan recorded without the new scenario keys matches today's defaults, and a planner record without
+    ris_standoff_m reads as the 1 m plan it was made as, not as today's 10 m default (so an earlier plan cache is
+    neither mistaken for an admissible plan nor re-planned under its feet).  Bug caught: a legacy value that differs
+    from the default, a record without the keys read as a mismatch, a missing setting read at today's default."""
     import json
 
-    cfg = P.PlannerConfig()
+    cfg = P.PlannerConfig(ris_standoff_m=0.0)
     legacy_planner = {k: v for k, v in cfg.to_dict().items()}
-    assert "ris_standoff_m" not in legacy_planner and P.planner_config(legacy_planner) == cfg
+    assert "ris_standoff_m" not in legacy_planner and P.recorded_planner_config(legacy_planner) == cfg
+    assert P.planner_config(legacy_planner).ris_standoff_m == P.FAR_FIELD_STANDOFF_M == P.PlannerConfig().ris_standoff_m
+    assert P.PlannerConfig().to_dict()["ris_standoff_m"] == P.FAR_FIELD_STANDOFF_M  # recorded: not the legacy value
     sc = load_scenario()
     record = {k: v for k, v in sc.to_dict().items() if k not in ("evm", "ris_min_distance_m")}
     plan = P.Plan(accelerations=np.zeros((2, 3)), positions=np.zeros((2, 3)), start="straight", objective=1.0,
@@ -311,3 +314,25 @@ def test_ris_proximity_against_a_naive_loop(tmp_path):
             assert row[f"share_{radius}m"] == pytest.approx(near / total, rel=1e-12, abs=1e-15)
     assert got["share_5m"].gt(0).all()  # the slot on the 5 m sphere counts
     read_table(write_table(got, tmp_path / "prox.csv", RIS_PROXIMITY), RIS_PROXIMITY)
+
+
+def test_a_plan_written_uncompressed_by_an_earlier_version_reads_the_same():
+    """Plans are stored compressed now; a committed plan written with np.savez (uncompressed) must read back to the
+    same plan, and the compressed bytes are smaller.  Bug caught: a reader tied to one of the two formats."""
+    import io
+    import json
+
+    cfg = P.PlannerConfig()
+    plan = P.Plan(accelerations=np.linspace(-2, 2, 900).reshape(300, 3), positions=np.zeros((300, 3)),
+                  start="straight", objective=1.0, objective_dinkelbach=1.0, final_distance=1.0, goal_radius=1.0,
+                  reachable=True, scaled_slots=0, seconds=0.0, seconds_dinkelbach=0.0, starts={},
+                  history={"straight": np.zeros(500)}, scenario=load_scenario().to_dict(),
+                  planner=json.loads(json.dumps(cfg.to_dict())))
+    z = np.load(io.BytesIO(plan.to_bytes()))
+    old = io.BytesIO()
+    np.savez(old, **{k: z[k] for k in z.files})
+    back = P.Plan.from_bytes(old.getvalue())
+    assert len(plan.to_bytes()) < len(old.getvalue())
+    np.testing.assert_array_equal(back.accelerations, plan.accelerations)
+    np.testing.assert_array_equal(back.history["straight"], plan.history["straight"])
+    assert back.scenario == plan.scenario and back.planner == plan.planner

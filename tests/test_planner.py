@@ -32,7 +32,8 @@ torch.set_num_threads(1)
 
 # a 4 s mission of 40 slots: q_F 23 m from q_0, the RIS 1-3 m off the direct line (the plan should visit it)
 SMALL = dict(horizon_s=4.0, delta=0.1, q_goal=[-180.0, -90.0, 8.0], q_ris=[-189.0, -93.0, 8.0])
-SMALL_CFG = {"draws": "3", "starts": "straight,via-ris", "max_iter": "40", "rounds": "4"}
+#: ris_standoff_m 0: the small mission's q_F lies 9.5 m from its q_R, inside the default 10 m stand-off
+SMALL_CFG = {"draws": "3", "starts": "straight,via-ris", "max_iter": "40", "rounds": "4", "ris_standoff_m": "0"}
 
 
 def small_scenario(**kw):

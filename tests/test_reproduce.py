@@ -149,7 +149,14 @@ def test_planner_and_b1_systems(smoke):
 def test_beyond_tables_written(smoke):
     out, _ = smoke
     tabs = {name: read_table(out / f"{name}.csv", table) for name, table in BEYOND_TABLES.items()}
-    assert set(tabs) == {"beyond_csi", "beyond_phase_bits", "beyond_jammer_motion", "beyond_ris_size"}
+    assert set(tabs) == {"beyond_csi", "beyond_phase_bits", "beyond_jammer_motion", "beyond_ris_size",
+                         "beyond_validity"}
+    val = tabs["beyond_validity"]
+    assert set(map(tuple, val[["algo", "n_elements"]].drop_duplicates().to_numpy())) == ALL
+    assert set(val.model) == {"distance", "evm", "noise", "all"}
+    assert set(val[val.plan == "replanned"].algo) == {"baseline3"}
+    assert sorted(val[val.model == "all"].duration_s.unique()) == sorted(get_profile("smoke").durations_s)
+    assert (out / "findings_validity.csv").is_file() and (out / "validity_claims.csv").is_file()
     bits = tabs["beyond_phase_bits"]
     b1 = bits[bits.algo == "td3-b1"]
     assert len(b1) and (b1.trained_phase_bits == 1).all() and set(b1.phase_bits) == {0, 1, 2}

@@ -1,5 +1,6 @@
-"""The figures: Figs 4-10 of the paper (Section V), the jammer-robustness Fig 11, the beyond-the-paper Figs 12-15,
-the sweep (sensitivity) figure and the actor-saturation diagnostic.
+"""The figures: Figs 4-10 of the paper (Section V), the jammer-robustness Fig 11, the beyond-the-paper Figs 12-15 and
+Fig 16 (which verdicts survive a physically bounded channel model), the sweep (sensitivity) figure and the
+actor-saturation diagnostic.
 
 One function per figure, tidy DataFrames (risjam.storage.schema) in, :class:`matplotlib.figure.Figure` out; never
 imports the simulator, the systems or the protocol (only the shared estimators of risjam.stats), so every figure can

@@ -27,8 +27,9 @@ from risjam.figures.style import close, to_bytes
 from risjam.figures.testing import fig7, fig8, fig9, fig10
 from risjam.figures.training import fig4, fig_saturation
 from risjam.figures.trajectory import fig5, fig6
-from risjam.storage.schema import (BEYOND_CSI, BEYOND_JAMMER_MOTION, BEYOND_PHASE_BITS, BEYOND_RIS_SIZE, LANDMARKS,
-                                   TEST_EPISODES, TEST_STEPS, TRAIN, Table)
+from risjam.figures.validity import fig16
+from risjam.storage.schema import (BEYOND_CSI, BEYOND_JAMMER_MOTION, BEYOND_PHASE_BITS, BEYOND_RIS_SIZE,
+                                   BEYOND_VALIDITY, LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN, Table)
 
 #: figure id -> (function, tables it reads, in argument order).
 #: Figs 7-10 also take the landmarks' jammer, when landmarks.csv exists, as the nominal position: with robustness
@@ -47,13 +48,14 @@ FIGURES: dict[str, tuple[Callable[..., Figure], tuple[Table, ...]]] = {
     "13": (fig13, (BEYOND_PHASE_BITS,)),
     "14": (fig14, (BEYOND_JAMMER_MOTION,)),
     "15": (fig15, (BEYOND_RIS_SIZE, TEST_EPISODES)),
+    "16": (fig16, (BEYOND_VALIDITY, TEST_EPISODES)),
     "saturation": (fig_saturation, (TRAIN,)),
 }
 #: diagnostic figures (not the paper's) -> (table, column): "all" draws them only where that column is recorded
 DIAGNOSTIC_FIGS = {"saturation": ("train", "accel_saturation")}  # the collapse rule's column
 #: figures of the beyond-the-paper experiments (``risjam beyond ...``): "all" draws them only where their own table
 #: (the first they read) exists in the results directory
-OPTIONAL_FIGS = ("12", "13", "14", "15")
+OPTIONAL_FIGS = ("12", "13", "14", "15", "16")
 FORMATS = ("pdf", "png")
 #: figures of a sweep directory (``sweep.csv``), not part of "all"
 SWEEP_FIGURES = ("sensitivity",)

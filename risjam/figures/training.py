@@ -51,14 +51,15 @@ def fig4(train: pd.DataFrame) -> Figure:
             avg = running_average(per_ep)
             m, lo, hi = bootstrap_curve_ci(per_ep)
             am, alo, ahi = bootstrap_curve_ci(avg)
-            ax.plot(episodes, m, color=sty.color, lw=0.4, alpha=0.55, label="per-episode reward")
+            # the 3000-point noisy curves and bands are rasterized in the PDF (the averages stay vector): 0.8 -> 0.2 MB
+            ax.plot(episodes, m, color=sty.color, lw=0.4, alpha=0.55, label="per-episode reward", rasterized=True)
             if n_seeds > 1:
                 for row in avg:
-                    ax.plot(episodes, row, color="0.35", lw=0.5, alpha=0.45)
+                    ax.plot(episodes, row, color="0.35", lw=0.5, alpha=0.45, rasterized=True)
             ax.plot(episodes, am, color="k", lw=1.4, label="average reward $\\bar r_i$")
             if n_seeds > 1:
-                ax.fill_between(episodes, lo, hi, color=sty.color, alpha=0.15, lw=0)
-                ax.fill_between(episodes, alo, ahi, color="k", alpha=0.25, lw=0)
+                ax.fill_between(episodes, lo, hi, color=sty.color, alpha=0.15, lw=0, rasterized=True)
+                ax.fill_between(episodes, alo, ahi, color="k", alpha=0.25, lw=0, rasterized=True)
             k = int(np.nanargmax(m))
             ax.plot(episodes[k], m[k], marker="*", ms=7, color="gold", mec="k", mew=0.5, ls="none")
             stats = [convergence_stats(episodes[ok], row[ok]) for row in per_ep for ok in [~np.isnan(row)]]

@@ -216,8 +216,8 @@ def gathered_runs(runs_dir: Path, profile: Profile, scenario_overrides: dict) ->
     return sorted(runs, key=lambda r: (order.get(r.path.name, len(order)), str(r.path)))
 
 # ------------------------------------------------------------------------------------------------ beyond the paper
-#: the beyond-the-paper experiments, in the order they run (``risjam.protocol.beyond.EXPERIMENTS``)
-BEYOND: tuple[str, ...] = ("csi", "phase-bits", "jammer-motion", "ris-size")
+#: the beyond-the-paper experiments, in the order they run (``risjam.protocol.experiments.EXPERIMENTS``)
+BEYOND: tuple[str, ...] = ("csi", "phase-bits", "jammer-motion", "ris-size", "validity")
 #: grids per profile name (keyword arguments of the experiment functions); others: the functions' full grids
 BEYOND_GRIDS: dict[str, dict[str, dict[str, Any]]] = {
     "smoke": {"csi": {"nmse_db": [-30.0, 0.0], "delays": [0, 5]}, "phase-bits": {"bits": [0, 1, 2]},
@@ -229,16 +229,18 @@ BEYOND_GRIDS: dict[str, dict[str, dict[str, Any]]] = {
     "paper": {"ris-size": {"episodes": 200}},
 }
 _BEYOND_TABLE = {"csi": "beyond_csi", "phase-bits": "beyond_phase_bits", "jammer-motion": "beyond_jammer_motion",
-                 "ris-size": "beyond_ris_size"}
+                 "ris-size": "beyond_ris_size", "validity": "beyond_validity"}
 
 
 def beyond_settings(profile: Profile) -> dict[str, dict[str, Any]]:
     """Keyword arguments of each beyond experiment for ``profile``: the profile's test episodes per setting, T = 30 s
-    (or the protocol's largest T without 30 s), and :data:`BEYOND_GRIDS`."""
+    (or the protocol's largest T without 30 s), and :data:`BEYOND_GRIDS`; the validity experiment also flies all
+    bounds at every duration of the protocol (so each claim can be re-decided under them)."""
     t = 30.0 if 30.0 in profile.durations_s else max(profile.durations_s)
     grids = BEYOND_GRIDS.get(profile.name, {})
-    return {name: {"episodes": int(profile.test_episodes), "duration_s": float(t), **grids.get(name, {})}
-            for name in BEYOND}
+    per_name = {"validity": {"grid_durations": [float(d) for d in profile.durations_s]}}
+    return {name: {"episodes": int(profile.test_episodes), "duration_s": float(t), **per_name.get(name, {}),
+                   **grids.get(name, {})} for name in BEYOND}
 
 
 def _beyond_inputs(name: str, runs) -> list:
@@ -289,7 +291,7 @@ def beyond_job(name: str, runs: list[str], out: str, settings: dict[str, Any], i
     worker processes run it)."""
     import torch
 
-    from risjam.protocol.beyond import EXPERIMENTS
+    from risjam.protocol.experiments import EXPERIMENTS
 
     torch.set_num_threads(1)
     kwargs = dict(settings)

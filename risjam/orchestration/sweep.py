@@ -323,9 +323,9 @@ def _recorded_value(config: Mapping[str, Any], key: str) -> str:
     elif (_kind(key) == "planner") != planned:
         return "n.a."  # a planner setting of a learned run, a TD3 key of the planner's (mixed sweeps)
     elif planned:  # the planner's settings, defaults filled in (legacy ones unrecorded)
-        from risjam.systems.planner import planner_config
+        from risjam.systems.planner import recorded_planner_config
 
-        value = getattr(planner_config(config["planner"]), key)
+        value = getattr(recorded_planner_config(config["planner"]), key)
     else:
         value = hp[key] if key in hp else LEARNER_OPTIONS[key]  # options at default: not written
     return str(value).lower() if isinstance(value, bool) else str(value)

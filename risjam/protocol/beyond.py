@@ -21,7 +21,8 @@ each writing one tidy CSV (schema in :mod:`risjam.storage.schema`) and a ``<tabl
 ``source`` is a results directory (its ``runs/*`` that are complete, found by ``risjam.storage.gather``) or a
 sequence of run directories.  The ``algo`` column names the system (``risjam.storage.schema.system_name``), so a run trained
 with b-bit phases (``td3-b1``) has its own rows.  ``reproduce-all`` runs all four on its gathered runs
-(``risjam.orchestration.reproduce.beyond_step``).
+(``risjam.orchestration.reproduce.beyond_step``), with the validity experiment of :mod:`risjam.protocol.validity` (Fig 16;
+all five by name: :mod:`risjam.protocol.experiments`).
 """
 
 from __future__ import annotations
@@ -106,7 +107,7 @@ def find_runs(source: str | Path | Sequence[str | Path]) -> list[Run]:
     return runs
 
 
-def _flight_policy(run: Run, sc: Scenario):
+def flight_policy_of(run: Run, sc: Scenario):
     from risjam.systems.registry import NON_LEARNED
     from risjam.systems.untrained import flight_policy
     from risjam.systems.training import load_policy
@@ -132,23 +133,23 @@ def fly(policy, sim: BatchSim, episodes: int) -> dict[str, np.ndarray]:
         n_seeds, episodes), "final_distance": dist, "reached": (dist <= sim.sc.goal_radius_m).astype(np.int64)}
 
 
-def _standard_sim(algo: str, sc: Scenario, clock: bool = False) -> BatchSim:
+def standard_sim(algo: str, sc: Scenario, clock: bool = False) -> BatchSim:
     """The system's simulator for ``sc``; ``clock``: a policy trained with the clock option sees the remaining time."""
     from risjam.systems.training import make_sim, system_scenario
 
     return make_sim(algo, system_scenario(algo, sc), clock=clock)
 
 
-def _rows(seeds: Sequence[int], per_ep: Mapping[str, np.ndarray], **cols: Any) -> pd.DataFrame:
+def episode_rows(seeds: Sequence[int], per_ep: Mapping[str, np.ndarray], **cols: Any) -> pd.DataFrame:
     parts = []
     for i, seed in enumerate(seeds):
         e = per_ep["mean_rate"].shape[1]
-        outcome = {k: per_ep[k][i] for k in ("mean_rate", "sum_rate", "final_distance", "reached")}
+        outcome = {k: per_ep[k][i] for k in ("mean_rate", "final_distance", "reached")}  # sum_rate: not stored
         parts.append(pd.DataFrame({**cols, "seed": seed, "episode": np.arange(e), **outcome}))
     return pd.concat(parts, ignore_index=True)
 
 
-def _write(rows: list[pd.DataFrame], out: str | Path, table: Table, meta: Mapping[str, Any], t0: float,
+def write_experiment(rows: list[pd.DataFrame], out: str | Path, table: Table, meta: Mapping[str, Any], t0: float,
            cpu0: float, inputs: Mapping[str, Any] | None = None) -> Path:
     """Write ``out/<table>.csv`` and ``out/<table>.json`` (parameters, times, provenance and, if given, ``inputs``:
     the record ``reproduce-all`` compares to decide whether the table is up to date)."""
@@ -178,14 +179,14 @@ def _fly_each(runs: Sequence[Run], settings: Sequence[Any], scenario_of: Callabl
     for run in runs:
         for setting in settings:
             sc = scenarios[(run.path, setting)]
-            policy = _flight_policy(run, sc)
-            per = fly(policy, _standard_sim(run.algo, sc, clock=bool(getattr(policy, "clock", False))), episodes)
-            rows.append(_rows(policy.seeds, per, algo=run.system, n_elements=run.n_elements, duration_s=duration_s,
+            policy = flight_policy_of(run, sc)
+            per = fly(policy, standard_sim(run.algo, sc, clock=bool(getattr(policy, "clock", False))), episodes)
+            rows.append(episode_rows(policy.seeds, per, algo=run.system, n_elements=run.n_elements, duration_s=duration_s,
                               **columns_of(run, setting, sc)))
     return rows
 
 
-def _check_common(episodes: int, duration_s: float) -> None:
+def check_common(episodes: int, duration_s: float) -> None:
     if not isinstance(episodes, (int, np.integer)) or episodes <= 0:
         raise RisjamError(f"episodes must be a positive integer, got {episodes!r}")
     if not (math.isfinite(duration_s) and duration_s > 0):
@@ -255,7 +256,7 @@ def run_csi(source, out: str | Path, nmse_db: Sequence[float] = NMSE_DB, delays:
     """Fig 12's data: every complete Baseline 2 run of ``source`` flown with :class:`ImperfectCsiSolver` at each NMSE
     (dB, fresh CSI) and each delay (slots, exact CSI) at T = ``duration_s``; writes ``out/beyond_csi.csv``."""
     t0, cpu0 = time.perf_counter(), time.process_time()
-    _check_common(episodes, duration_s)
+    check_common(episodes, duration_s)
     if not nmse_db and not delays:
         raise RisjamError("give at least one NMSE or one delay")
     runs = [r for r in find_runs(source) if r.algo == "baseline2"]
@@ -272,13 +273,13 @@ def run_csi(source, out: str | Path, nmse_db: Sequence[float] = NMSE_DB, delays:
         policy = load_policy(run.path)
         for imp, lvl, solver in solvers:
             per = fly(policy, BatchSim(sc, phase_solver=solver), episodes)
-            rows.append(_rows(policy.seeds, per, algo=run.system, n_elements=run.n_elements, duration_s=duration_s,
+            rows.append(episode_rows(policy.seeds, per, algo=run.system, n_elements=run.n_elements, duration_s=duration_s,
                               impairment=imp, level=lvl))
     meta = {"runs": [str(r.path) for r in runs], "nmse_db": list(map(float, nmse_db)), "delays": list(delays),
             "episodes": episodes, "duration_s": duration_s,
             "error_model": "h_hat = h + e, e ~ CN(0, eps^2 E|h|^2) per link and element; "
                            "delayed: exact CSI k slots old"}
-    return _write(rows, out, BEYOND_CSI, meta, t0, cpu0, inputs)
+    return write_experiment(rows, out, BEYOND_CSI, meta, t0, cpu0, inputs)
 
 
 # ------------------------------------------------------------------------------------------- 2. discrete phases
@@ -288,7 +289,7 @@ def run_phase_bits(source, out: str | Path, bits: Sequence[int] = PHASE_BITS, ep
     """Fig 13's data: every complete RIS system of ``source`` tested with ``phase_bits = b`` for each b (0 =
     continuous) at T = ``duration_s``, whatever it was trained with; writes ``out/beyond_phase_bits.csv``."""
     t0, cpu0 = time.perf_counter(), time.process_time()
-    _check_common(episodes, duration_s)
+    check_common(episodes, duration_s)
     if not bits:
         raise RisjamError("give at least one phase resolution (bits)")
     runs = [r for r in find_runs(source) if r.n_elements > 0]
@@ -299,7 +300,7 @@ def run_phase_bits(source, out: str | Path, bits: Sequence[int] = PHASE_BITS, ep
                      episodes, duration_s)
     meta = {"runs": [str(r.path) for r in runs], "bits": list(map(int, bits)), "episodes": episodes,
             "duration_s": duration_s}
-    return _write(rows, out, BEYOND_PHASE_BITS, meta, t0, cpu0, inputs)
+    return write_experiment(rows, out, BEYOND_PHASE_BITS, meta, t0, cpu0, inputs)
 
 
 # ------------------------------------------------------------------------------------------- 3. moving jammer
@@ -311,7 +312,7 @@ def run_jammer_motion(source, out: str | Path, motions: Sequence[str] = MOTIONS,
     T = ``duration_s``; the motion parameters default to each run's scenario (the shipped defaults for runs that
     predate them); writes ``out/beyond_jammer_motion.csv``."""
     t0, cpu0 = time.perf_counter(), time.process_time()
-    _check_common(episodes, duration_s)
+    check_common(episodes, duration_s)
     if not motions:
         raise RisjamError("give at least one jammer motion model")
     params = {k: v for k, v in (("jammer_speed_mps", speed_mps), ("jammer_memory", memory),
@@ -327,7 +328,7 @@ def run_jammer_motion(source, out: str | Path, motions: Sequence[str] = MOTIONS,
                      episodes, duration_s)
     meta = {"runs": [str(r.path) for r in runs], "motions": list(motions), "overrides": params,
             "episodes": episodes, "duration_s": duration_s}
-    return _write(rows, out, BEYOND_JAMMER_MOTION, meta, t0, cpu0, inputs)
+    return write_experiment(rows, out, BEYOND_JAMMER_MOTION, meta, t0, cpu0, inputs)
 
 
 # ------------------------------------------------------------------------------------------------- 4. RIS size
@@ -375,7 +376,7 @@ def run_ris_size(source, out: str | Path, shapes: Sequence[tuple[int, int]] = RI
     from risjam.systems.training import load_policy
 
     t0, cpu0 = time.perf_counter(), time.process_time()
-    _check_common(episodes, duration_s)
+    check_common(episodes, duration_s)
     references = REFERENCES if references is None else tuple(references)
     unknown = [a for a in references if a not in REFERENCES]
     if unknown:
@@ -390,25 +391,22 @@ def run_ris_size(source, out: str | Path, shapes: Sequence[tuple[int, int]] = RI
     for (nx, ny), sc in sized.items():
         for algo in references:
             policy = flight_policy(algo, sc)
-            per = fly(policy, _standard_sim(algo, sc), episodes)
-            rows.append(_rows(policy.seeds, per, algo=algo, n_elements=nx * ny, n_x=nx, n_y=ny, flight="straight",
+            per = fly(policy, standard_sim(algo, sc), episodes)
+            rows.append(episode_rows(policy.seeds, per, algo=algo, n_elements=nx * ny, n_x=nx, n_y=ny, flight="straight",
                               duration_s=duration_s))
     for run in b2:
         sc0 = scenario_for_test(run.scenario, duration_s)
         recorder = _Recorder(load_policy(run.path))
-        fly(recorder, _standard_sim("baseline2", sc0), episodes)  # its own flight, at its trained N
+        fly(recorder, standard_sim("baseline2", sc0), episodes)  # its own flight, at its trained N
         for nx, ny in shapes:
             sc = scenario_for_test(run.scenario, duration_s).replace(n_x=nx, n_y=ny)
-            per = fly(_Replay(recorder.seeds, recorder.actions), _standard_sim("baseline2", sc), episodes)
-            rows.append(_rows(recorder.seeds, per, algo="baseline2", n_elements=nx * ny, n_x=nx, n_y=ny,
+            per = fly(_Replay(recorder.seeds, recorder.actions), standard_sim("baseline2", sc), episodes)
+            rows.append(episode_rows(recorder.seeds, per, algo="baseline2", n_elements=nx * ny, n_x=nx, n_y=ny,
                               flight=f"baseline2-N{run.n_elements}", duration_s=duration_s))
     meta = {"runs": [str(r.path) for r in b2], "shapes": [list(s) for s in shapes], "references": list(references),
             "episodes": episodes, "duration_s": duration_s}
-    return _write(rows, out, BEYOND_RIS_SIZE, meta, t0, cpu0, inputs)
+    return write_experiment(rows, out, BEYOND_RIS_SIZE, meta, t0, cpu0, inputs)
 
-
-EXPERIMENTS: dict[str, Callable[..., Path]] = {"csi": run_csi, "phase-bits": run_phase_bits,
-                                               "jammer-motion": run_jammer_motion, "ris-size": run_ris_size}
 
 #: what marks a directory as a committed reproduction (``reproduce-all`` writes it): written only on request
 REPORT_FILE = "REPORT.md"

@@ -203,6 +203,13 @@ def evaluate_claims(claims: Sequence[Claim], scores: dict[str, SystemScores], co
     return pd.DataFrame(rows, columns=CLAIM_COLUMNS), skipped
 
 
+def claims_for(scores: dict[str, SystemScores]) -> list[Claim]:
+    """The claims a results directory is judged on: the paper's, and each learned system against the co-phased
+    straight flight when that reference was tested."""
+    learned = [name for name, s in scores.items() if s.learned]
+    return paper_claims() + (reference_claims(learned) if SYSTEM_NAMES["cophase"] in scores else [])
+
+
 def compute(results: str | Path, n_boot: int = N_BOOT) -> dict[str, object]:
     """Every verdict table of a results directory: ``claims``, ``goal_reach``, ``convergence`` (DataFrames) and
     ``skipped`` (claims without data, with the reason)."""
@@ -210,8 +217,6 @@ def compute(results: str | Path, n_boot: int = N_BOOT) -> dict[str, object]:
     empty_train = pd.DataFrame({c: pd.Series(dtype=d) for c, d in TRAIN.columns.items()})
     conv = convergence_table(train if train is not None else empty_train)
     scores = system_scores(nominal, n_boot)
-    learned = [name for name, s in scores.items() if s.learned]
-    claims = paper_claims() + (reference_claims(learned) if SYSTEM_NAMES["cophase"] in scores else [])
-    table, skipped = evaluate_claims(claims, scores, conv)
+    table, skipped = evaluate_claims(claims_for(scores), scores, conv)
     return {"claims": table, "goal_reach": goal_reach(scores), "optimality_gap": optimality_gap(scores),
             "convergence": conv, "skipped": skipped}

@@ -1,4 +1,5 @@
-"""Beyond the paper (Figs 12-15) as numbers with CIs, computed from the ``beyond_*.csv`` tables alone.
+"""Beyond the paper (Figs 12-15) as numbers with CIs, computed from the ``beyond_*.csv`` tables alone (Fig 16:
+:mod:`risjam.stats.validity`).
 
 The figures show the four beyond-the-paper experiments (``risjam.protocol.beyond``); this module states what they
 show as tables a reader can check, for the REPORT's "Beyond the paper" section (``report.report_block``) and as
@@ -36,9 +37,9 @@ import pandas as pd
 
 from risjam.errors import RisjamError
 from risjam.stats.markdown import interval, number, table
-from risjam.stats.statistics import (BOOT_SEED, CI_LEVEL, CSI_FREE_ALGOS, N_BOOT, Term, contrast_stats, crossover,
-                                     episode_counts, is_learned, pick_duration, system_label,
-                                     tail_probability)
+from risjam.stats.statistics import (BOOT_SEED, CI_LEVEL, CSI_FREE_ALGOS, N_BOOT, at_duration, common_episodes,
+                                     crossover, difference, episode_counts, episode_term, is_learned, outcome_cube,
+                                     pick_duration, system_label, tail_probability)
 from risjam.storage.schema import (BEYOND_TABLES, FINDINGS_CSI, FINDINGS_JAMMER_MOTION, FINDINGS_PHASE_BITS,
                                    FINDINGS_RIS_SIZE, has_table, read_table)
 
@@ -51,37 +52,6 @@ GAINS = {"straight-cophase": "straight", "straight-dinkelbach": "straight"}
 # =====================================================================================================================
 # Cubes of outcomes and their bootstrap
 # =====================================================================================================================
-def _at(df: pd.DataFrame, duration_s: float) -> pd.DataFrame:
-    return df[np.isclose(df["duration_s"].to_numpy(float), duration_s)]
-
-
-def _common_episodes(*frames: pd.DataFrame) -> np.ndarray:
-    """The episode indices present for every seed (and setting) of every frame: the ones that pair up."""
-    common: set | None = None
-    for f in frames:
-        keys = [c for c in f.columns if c not in ("episode", "mean_rate", "sum_rate", "final_distance", "reached")]
-        for _, g in f.groupby(keys, sort=False):
-            common = set(g["episode"]) if common is None else common & set(g["episode"])
-    return np.array(sorted(common or ()), dtype=int)
-
-
-def _cube(df: pd.DataFrame, by: Sequence[str], settings: Sequence[tuple], episodes: np.ndarray,
-          metric: str = "mean_rate") -> np.ndarray:
-    """Outcomes (L, S, E) of one system: the ``settings`` of the columns ``by``, its seeds (sorted), ``episodes``."""
-    seeds = np.sort(df["seed"].unique())
-    s = df.set_index([*by, "seed", "episode"])[metric]
-    full = pd.MultiIndex.from_tuples([(*k, sd, e) for k in settings for sd in seeds for e in episodes])
-    v = s.reindex(full).to_numpy(float).reshape(len(settings), seeds.size, episodes.size)
-    if np.isnan(v).any():
-        raise RisjamError(f"incomplete beyond table: a seed lacks some of the settings {list(settings)} or episodes")
-    return v
-
-
-def _term(system: str, values: np.ndarray, counts: np.ndarray, learned: bool) -> Term:
-    """A :class:`claims.Term` from per-seed, per-episode values (S, E): point (S,), episode replicates (n_boot, S)."""
-    return Term(system, 1.0, values.mean(axis=1), counts @ values.T / values.shape[1], learned)
-
-
 def _curve_replicates(values: np.ndarray, counts: np.ndarray, learned: bool, rng: np.random.Generator
                       ) -> np.ndarray:
     """Two-stage replicates (n_boot, L) of a curve's mean over seeds and episodes: one seed draw per replicate for the
@@ -96,12 +66,6 @@ def _curve_replicates(values: np.ndarray, counts: np.ndarray, learned: bool, rng
 
 def _rng(key: str) -> np.random.Generator:
     return np.random.default_rng([BOOT_SEED, zlib.crc32(key.encode())])
-
-
-def _difference(a: Term, b: Term | None, key: str) -> tuple[float, float, float]:
-    """A - B (or A alone) with its two-stage CI: ``claims.contrast_stats``."""
-    st = contrast_stats([a], [b] if b is not None else [], +1, key)
-    return st["diff"], st["ci_lo"], st["ci_hi"]
 
 
 # =====================================================================================================================
@@ -126,18 +90,18 @@ def csi_crossovers(beyond_csi: pd.DataFrame, test_episodes: pd.DataFrame, durati
     replicates already below at the best CSI and with no crossover in the grid.  A single learned seed: the
     crossover CI is unbounded (``single_seed``) and the fractions are over the episode stage alone."""
     rows = []
-    b2 = _at(beyond_csi, duration_s)
-    test = _at(test_episodes, duration_s)
+    b2 = at_duration(beyond_csi, duration_s)
+    test = at_duration(test_episodes, duration_s)
     free = test[test["nominal"] & test["algo"].isin(CSI_FREE_ALGOS)]
     for (algo, n, imp), g in b2.groupby(["algo", "n_elements", "impairment"], sort=True):
         levels = np.sort(g["level"].unique())
         for (f_algo, f_n), fg in free.groupby(["algo", "n_elements"], sort=True):
-            episodes = _common_episodes(g, fg)
+            episodes = common_episodes(g, fg)
             if episodes.size == 0:
                 continue
             counts = episode_counts(duration_s, episodes.size, n_boot)
-            curve = _cube(g, ["level"], [(lv,) for lv in levels], episodes)
-            ref = _cube(fg, [], [()], episodes)
+            curve = outcome_cube(g, ["level"], [(lv,) for lv in levels], episodes)
+            ref = outcome_cube(fg, [], [()], episodes)
             f_learned = is_learned(str(f_algo))
             key = f"csi-{algo}-{n}-{imp}-{f_algo}-{f_n}"
             rng = _rng(key)
@@ -170,7 +134,7 @@ def phase_bit_losses(beyond_phase_bits: pd.DataFrame, duration_s: float = 30.0, 
     continuous phases (b = 0), paired per seed and episode (same policy, same fading); and for a system trained at
     b > 0 (``td3-b1``), its rate at that b minus the continuous-trained system's (same base algorithm and N) at the
     same b (different training runs: seeds resampled independently).  ``diff`` with its two-stage 95 % CI."""
-    df = _at(beyond_phase_bits, duration_s)
+    df = at_duration(beyond_phase_bits, duration_s)
     systems = {k: g for k, g in df.groupby(["algo", "n_elements", "trained_phase_bits"], sort=True)}
     rows = []
     for (algo, n, tb), g in systems.items():
@@ -179,12 +143,12 @@ def phase_bit_losses(beyond_phase_bits: pd.DataFrame, duration_s: float = 30.0, 
         base = {"system": system_label(algo, n), "algo": algo, "n_elements": n, "trained_phase_bits": tb,
                 "duration_s": duration_s}
         if 0 in tested:
-            episodes = _common_episodes(g)
+            episodes = common_episodes(g)
             counts = episode_counts(duration_s, episodes.size, n_boot)
             bits = [b for b in tested if b > 0]
-            cube = _cube(g, ["phase_bits"], [(0,), *[(b,) for b in bits]], episodes)
+            cube = outcome_cube(g, ["phase_bits"], [(0,), *[(b,) for b in bits]], episodes)
             for i, b in enumerate(bits, start=1):
-                d, lo, hi = _difference(_term(base["system"], cube[i] - cube[0], counts, learned), None,
+                d, lo, hi = difference(episode_term(base["system"], cube[i] - cube[0], counts, learned), None,
                                         f"bits-{algo}-{n}-{tb}-{b}")
                 rows.append({**base, "phase_bits": b, "reference": "same policy, continuous phases",
                              "seeds": cube.shape[1], "reference_seeds": cube.shape[1], "episodes": episodes.size,
@@ -193,12 +157,12 @@ def phase_bit_losses(beyond_phase_bits: pd.DataFrame, duration_s: float = 30.0, 
         ref_key = (str(algo).removesuffix(f"-b{tb}"), n, 0)
         if tb > 0 and tb in tested and ref_key in systems and tb in set(systems[ref_key]["phase_bits"]):
             mine, other = g[g["phase_bits"] == tb], systems[ref_key][systems[ref_key]["phase_bits"] == tb]
-            episodes = _common_episodes(mine, other)
+            episodes = common_episodes(mine, other)
             counts = episode_counts(duration_s, episodes.size, n_boot)
-            a, b = (_cube(x, [], [()], episodes)[0] for x in (mine, other))
+            a, b = (outcome_cube(x, [], [()], episodes)[0] for x in (mine, other))
             ref_label = system_label(*ref_key[:2])
-            d, lo, hi = _difference(_term(base["system"], a, counts, learned),
-                                    _term(ref_label, b, counts, is_learned(ref_key[0])), f"bits-{algo}-{n}-vs-cont")
+            d, lo, hi = difference(episode_term(base["system"], a, counts, learned),
+                                    episode_term(ref_label, b, counts, is_learned(ref_key[0])), f"bits-{algo}-{n}-vs-cont")
             rows.append({**base, "phase_bits": tb, "reference": f"{ref_label} trained with continuous phases",
                          "seeds": a.shape[0], "reference_seeds": b.shape[0], "episodes": episodes.size,
                          "rate": float(a.mean()), "reference_rate": float(b.mean()), "diff": d, "ci_lo": lo,
@@ -216,7 +180,7 @@ def jammer_motion_effects(beyond_jammer_motion: pd.DataFrame, duration_s: float 
     """Per system and moving-jammer setting: the change (moving - static) of the mean rate and of the finishing
     distance, paired per seed and episode (same policy, same fading), with its two-stage 95 % CI.  The static jammer
     ignores the motion parameters: its first parameter set is the reference."""
-    df = _at(beyond_jammer_motion, duration_s)
+    df = at_duration(beyond_jammer_motion, duration_s)
     rows = []
     for (algo, n), g in df.groupby(["algo", "n_elements"], sort=True):
         settings = list(g[_MOTION].drop_duplicates().sort_values(_MOTION).itertuples(index=False, name=None))
@@ -225,13 +189,13 @@ def jammer_motion_effects(beyond_jammer_motion: pd.DataFrame, duration_s: float 
         if not static or not moving:
             continue
         is_static = np.logical_and.reduce([g[c].to_numpy() == v for c, v in zip(_MOTION, static[0])])
-        episodes = _common_episodes(g[is_static | (g["jammer_motion"] != "static").to_numpy()])
+        episodes = common_episodes(g[is_static | (g["jammer_motion"] != "static").to_numpy()])
         counts = episode_counts(duration_s, episodes.size, n_boot)
         learned = is_learned(str(algo))
         for metric in ("mean_rate", "final_distance"):
-            cube = _cube(g, _MOTION, [static[0], *moving], episodes, metric)
+            cube = outcome_cube(g, _MOTION, [static[0], *moving], episodes, metric)
             for i, s in enumerate(moving, start=1):
-                d, lo, hi = _difference(_term(system_label(algo, n), cube[i] - cube[0], counts, learned), None,
+                d, lo, hi = difference(episode_term(system_label(algo, n), cube[i] - cube[0], counts, learned), None,
                                         f"motion-{algo}-{n}-{s}-{metric}")
                 rows.append({"system": system_label(algo, n), "algo": algo, "n_elements": n, **dict(zip(_MOTION, s)),
                              "metric": metric, "duration_s": duration_s, "seeds": cube.shape[1],
@@ -249,14 +213,14 @@ def ris_size_gains(beyond_ris_size: pd.DataFrame, duration_s: float = 30.0, n_bo
     """Per RIS shape (N = n_x n_y): the mean rate of every phase setting along its fixed flight (``quantity`` =
     "rate"; Baseline 2's replayed flight has its training seeds), and the gain of each of :data:`GAINS` over θ = 0
     on the same straight flight and episodes ("gain over straight"), with two-stage 95 % CIs."""
-    df = _at(beyond_ris_size, duration_s)
+    df = at_duration(beyond_ris_size, duration_s)
     rows = []
     for (nx, ny), g in df.groupby(["n_x", "n_y"], sort=True):
         systems = {k: s for k, s in g.groupby(["algo", "flight"], sort=True)}
         for (algo, flight), s in systems.items():
-            episodes = _common_episodes(s)
-            v = _cube(s, [], [()], episodes)[0]
-            d, lo, hi = _difference(_term(str(algo), v, episode_counts(duration_s, episodes.size, n_boot),
+            episodes = common_episodes(s)
+            v = outcome_cube(s, [], [()], episodes)[0]
+            d, lo, hi = difference(episode_term(str(algo), v, episode_counts(duration_s, episodes.size, n_boot),
                                           is_learned(str(algo))), None, f"size-{algo}-{flight}-{nx}x{ny}")
             rows.append({"algo": algo, "flight": flight, "n_elements": nx * ny, "n_x": nx, "n_y": ny,
                          "quantity": "rate", "duration_s": duration_s, "seeds": v.shape[0], "episodes": episodes.size,
@@ -265,10 +229,10 @@ def ris_size_gains(beyond_ris_size: pd.DataFrame, duration_s: float = 30.0, n_bo
             a, b = systems.get((algo, "straight")), systems.get((ref, "straight"))
             if a is None or b is None:
                 continue
-            episodes = _common_episodes(a, b)
+            episodes = common_episodes(a, b)
             seeds = np.intersect1d(a["seed"].unique(), b["seed"].unique())
-            va, vb = (_cube(x[x["seed"].isin(seeds)], [], [()], episodes)[0] for x in (a, b))
-            d, lo, hi = _difference(_term(algo, va - vb, episode_counts(duration_s, episodes.size, n_boot),
+            va, vb = (outcome_cube(x[x["seed"].isin(seeds)], [], [()], episodes)[0] for x in (a, b))
+            d, lo, hi = difference(episode_term(algo, va - vb, episode_counts(duration_s, episodes.size, n_boot),
                                           is_learned(algo)), None, f"gain-{algo}-{nx}x{ny}")
             rows.append({"algo": algo, "flight": "straight", "n_elements": nx * ny, "n_x": nx, "n_y": ny,
                          "quantity": f"gain over {ref}", "duration_s": duration_s, "seeds": seeds.size,

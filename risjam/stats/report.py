@@ -81,16 +81,7 @@ def claims_markdown(out: dict[str, object]) -> str:
                               rows))
     gap: pd.DataFrame = out.get("optimality_gap", pd.DataFrame())  # type: ignore[assignment]
     if not gap.empty:
-        rows = [[r.system, r.seeds, f"{r.rate:.3f}", f"{r.fraction:.3f}", interval(r.ci_lo, r.ci_hi),
-                 f"{r.seed_min:.3f}–{r.seed_max:.3f}", f"{r.reached:.3f}"] for r in gap.itertuples(index=False)]
-        t, ref = gap.duration_s.iloc[0], gap.planner_rate.iloc[0]
-        parts.append(f"### Optimality gap: rate at T = {t:g} s as a fraction of Baseline 3's ({PLANNER_SYSTEM}, "
-                     f"{ref:.3f} bit/s/Hz)\n\nfraction: ratio of the means over seeds and test episodes; 95 % CI: "
-                     "two-stage bootstrap (seeds, then the test episodes paired with the planner's); per-seed range: "
-                     "each seed's rate over the planner's; reached: the fraction of test episodes ending within the "
-                     "goal radius (1b).\n\n"
-                     + table(["system", "seeds", "rate", "fraction of Baseline 3", "95 % CI", "per-seed range",
-                              "reached (1b)"], rows))
+        parts.append(gap_markdown(gap, out.get("standoff")))  # type: ignore[arg-type]
     conv: pd.DataFrame = out["convergence"]  # type: ignore[assignment]
     if not conv.empty:
         rows = []
@@ -116,6 +107,46 @@ def claims_markdown(out: dict[str, object]) -> str:
     return "\n\n".join(parts) + "\n"
 
 
+def _near_plan(standoff: pd.DataFrame | None, duration_s: float) -> pd.DataFrame | None:
+    """The rows of the stand-off table for the smallest stand-off of the sweep at T (the plan that passes the RIS)."""
+    if standoff is None or standoff.empty:
+        return None
+    sweep = standoff[(standoff.plan == "sweep") & np.isclose(standoff.duration_s, duration_s)]
+    if sweep.empty:
+        return None
+    return sweep[np.isclose(sweep.standoff_m, sweep.standoff_m.min())].set_index("system")
+
+
+def gap_markdown(gap: pd.DataFrame, standoff: pd.DataFrame | None = None) -> str:
+    """The optimality-gap table: each system against the committed (admissible) Baseline 3, and, when the stand-off
+    sweep was run, beside it against the sweep's plan with the smallest stand-off (1 m: the paper's unbounded model,
+    whose optimum is earned next to the RIS)."""
+    t, ref = gap.duration_s.iloc[0], gap.planner_rate.iloc[0]
+    near = _near_plan(standoff, t)
+    rows = []
+    for r in gap.itertuples(index=False):
+        row = [r.system, r.seeds, f"{r.rate:.3f}", f"{r.fraction:.3f}", interval(r.ci_lo, r.ci_hi),
+               f"{r.seed_min:.3f}–{r.seed_max:.3f}", f"{r.reached:.3f}"]
+        if near is not None:
+            n = near.loc[r.system] if r.system in near.index else None
+            row += ["–", "–"] if n is None else [f"{n.fraction:.3f}", interval(n.ci_lo, n.ci_hi)]
+        rows.append(row)
+    head = ["system", "seeds", "rate", "fraction of Baseline 3", "95 % CI", "per-seed range", "reached (1b)"]
+    text = (f"### Optimality gap: rate at T = {t:g} s as a fraction of Baseline 3's ({PLANNER_SYSTEM}, "
+            f"{ref:.3f} bit/s/Hz)\n\nBaseline 3 is the committed plan, which keeps its RIS stand-off (planner "
+            "setting ris_standoff_m, 10 m by default: outside the deep-null and near-field zone). fraction: ratio of "
+            "the means over seeds and test episodes; 95 % CI: two-stage bootstrap (seeds, then the test episodes "
+            "paired with the planner's); per-seed range: each seed's rate over the planner's; reached: the fraction "
+            "of test episodes ending within the goal radius (1b).")
+    if near is not None:
+        s_m, near_rate = float(near.standoff_m.iloc[0]), float(near.planner_rate.iloc[0])
+        text += (f" Beside it, labelled as what it is: the fraction of the stand-off sweep's {s_m:g} m plan "
+                 f"({near_rate:.3f} bit/s/Hz), which earns most of its rate next to the RIS, where the paper's model "
+                 "is not valid (sensitivity/standoff/standoff.csv).")
+        head += [f"fraction of the {s_m:g} m plan", "95 % CI"]
+    return text + "\n\n" + table(head, rows)
+
+
 def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = N_BOOT,
           report: str | Path | None = None) -> dict[str, Path]:
     """Compute every verdict of ``results`` and write claims.csv, goal_reach.csv, optimality_gap.csv, convergence.csv,
@@ -139,6 +170,13 @@ def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = 
     for name, df in findings.items():  # only for the beyond experiments that were run
         if df is not None:
             paths[name] = write_table(df, out_dir / f"{name}.csv", FINDINGS_TABLES[name])
+    tables["standoff"] = standoff_of(results)
+    tables.update(validity_tables(results, tables, n_boot))
+    from risjam.storage.schema import FINDINGS_VALIDITY, VALIDITY_CLAIMS
+
+    for name, schema in (("findings_validity", FINDINGS_VALIDITY), ("validity_claims", VALIDITY_CLAIMS)):
+        if tables.get(name) is not None:
+            paths[name] = write_table(tables[name], out_dir / f"{name}.csv", schema)
     tables["ris_proximity"] = proximity(results)
     if tables["ris_proximity"] is not None:
         from risjam.storage.schema import RIS_PROXIMITY
@@ -164,11 +202,84 @@ def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, ob
     findings (``findings.tables_markdown``; a "not run" line per absent ``beyond_*.csv``) and the measured tables
     (:func:`to_markdown`), computed from the CSVs of ``results`` (``tables`` / ``findings``: :func:`compute`'s and
     ``findings.compute``'s output, if done already)."""
-    verdicts = claims_markdown(tables if tables is not None else compute(results, n_boot))
+    if tables is None:
+        tables = compute(results, n_boot)
+        tables["standoff"] = standoff_of(results)
+        tables.update(validity_tables(results, tables, n_boot))
+    verdicts = claims_markdown(tables)
     beyond = fd.tables_markdown(findings if findings is not None else fd.compute(results, n_boot))
+    beyond += validity_markdown(tables.get("findings_validity"), tables.get("validity_claims"))
     prox = tables.get("ris_proximity") if tables is not None and "ris_proximity" in tables else proximity(results)
     return (verdicts + "\n## Beyond the paper\n\n" + beyond
             + "\n## Measured tables\n\n" + to_markdown(measure(results)) + proximity_markdown(prox))
+
+
+def standoff_of(results: str | Path) -> pd.DataFrame | None:
+    """The stand-off table (``risjam.stats.standoff.build``) when ``results`` holds the stand-off sweep, else None."""
+    from risjam.stats import standoff
+
+    sweep = Path(results) / standoff.STANDOFF_DIR / "runs"
+    return standoff.build(results) if sweep.is_dir() else None
+
+
+def validity_tables(results: str | Path, tables: dict[str, object], n_boot: int = N_BOOT
+                    ) -> dict[str, pd.DataFrame | None]:
+    """``findings_validity`` and ``validity_claims`` (:mod:`risjam.stats.validity`) when the validity experiment was
+    run (both None otherwise); ``tables``: :func:`compute`'s output (the paper-model claims and convergence)."""
+    from risjam.stats.statistics import pick_duration
+    from risjam.stats.validity import read_validity, validity_claims, validity_effects
+
+    validity = read_validity(results)
+    if validity is None:
+        return {"findings_validity": None, "validity_claims": None}
+    test = fd.gathered_test_episodes(Path(results))
+    return {"findings_validity": validity_effects(validity, test, pick_duration(validity), n_boot),
+            "validity_claims": validity_claims(validity, tables["claims"], tables["convergence"], n_boot)}  # type: ignore[arg-type]
+
+
+_MODEL_WORDS = {"distance": "R-U distance bound 10 m", "evm": "EVM 8 %", "noise": "σ² = −109 dBm", "all": "all bounds"}
+
+
+def validity_markdown(effects: pd.DataFrame | None, vclaims: pd.DataFrame | None) -> str:
+    """The REPORT's Fig 16 tables: rates and optimality gaps per physical bound, and the claims decided again."""
+    if effects is None or vclaims is None:
+        return "\n### Which results survive a physically bounded model (Fig 16)\n\nNot run (no beyond_validity.csv).\n"
+    t = effects.duration_s.iloc[0] if len(effects) else float("nan")
+    models = [m for m in ("distance", "evm", "noise", "all") if m in set(effects.model)]
+    rows = []
+    for (system, plan), g in effects.groupby(["system", "plan"], sort=False):
+        g = g.set_index("model")
+        row = [system if plan == "committed" else f"{system} re-planned", f"{g.paper_rate.iloc[0]:.3f}"]
+        for m in models:
+            if m not in g.index:
+                row.append("–")
+                continue
+            r = g.loc[m]
+            frac = "" if not np.isfinite(r.fraction) else f"; {r.fraction:.2f} of Baseline 3"
+            row.append(f"{r.rate:.3f} ({number(r['diff'])} {interval(r.ci_lo, r.ci_hi)}){frac}")
+        rows.append(row)
+    head = ["system", "paper model", *[_MODEL_WORDS.get(m, m) for m in models]]
+    text = (f"\n### Which results survive a physically bounded model (Fig 16)\n\nMean rate at T = {t:g} s under each "
+            "bound (bit/s/Hz), its change from the paper's model with the 95 % two-stage CI (paired per seed and test "
+            "episode), and the fraction of the better Baseline 3 plan under that model (its committed plan or its "
+            "re-plan for the model, whichever earns more: both are a local optimiser's plans, lower bounds of that "
+            "model's optimum). Every cell: findings_validity.csv.\n\n" + table(head, rows) + "\n")
+    tested = vclaims[vclaims.bounded_verdict != "Not re-tested"]
+    flips = tested[tested.flipped]
+    counts = ", ".join(f"{k} → {v}: {n}" for (k, v), n in
+                       tested.groupby(["verdict", "bounded_verdict"]).size().sort_index().items())
+    text += (f"\nThe claims decided again on the test episodes under all bounds (validity_claims.csv): "
+             f"{len(tested)} re-tested, {len(vclaims) - len(tested)} training-curve claims not re-tested, "
+             f"{len(flips)} {'verdict changes' if len(flips) == 1 else 'verdicts change'}. Paper model → bounded "
+             f"model: {counts}.\n")
+    if len(flips):
+        rows = [[r.claim_id, r.system_a, r.system_b, f"{r.metric}, {r.duration}", f"{r.verdict}",
+                 f"{number(r['diff'])} {interval(r.ci_lo, r.ci_hi)}", f"**{r.bounded_verdict}**",
+                 f"{number(r.bounded_diff)} {interval(r.bounded_ci_lo, r.bounded_ci_hi)}", r.cause]
+                for _, r in flips.iterrows()]
+        text += "\n" + table(["claim", "A", "B", "metric", "paper model", "A − B, 95 % CI", "bounded model",
+                              "A − B, 95 % CI", "seeds whose removal restores the paper-model verdict"], rows) + "\n"
+    return text
 
 
 def proximity(results: str | Path) -> pd.DataFrame | None:

@@ -110,7 +110,7 @@ def planner_tables(sweep_dir: str | Path, committed: str | Path | None = None
     their test episodes and steps with ``plan`` and ``standoff_m`` (the stand-off each plan kept,
     max(standoff_m, ris_standoff_m) of its recorded settings), and q_R."""
     from risjam.storage.gather import gather, tables
-    from risjam.systems.planner import planner_config
+    from risjam.systems.planner import recorded_planner_config
 
     runs = [("sweep", r) for r in gather([Path(sweep_dir) / "runs"], complete_only=True) if "planner" in r.config]
     if not runs:
@@ -120,7 +120,7 @@ def planner_tables(sweep_dir: str | Path, committed: str | Path | None = None
     eps, steps, q_ris = [], [], None
     for plan_name, run in runs:
         tabs = tables([run], names=("test_episodes", "test_steps"))
-        s = planner_config(run.config["planner"]).ris_distance_m
+        s = recorded_planner_config(run.config["planner"]).ris_distance_m
         eps.append(tabs["test_episodes"].assign(plan=plan_name, standoff_m=s))
         steps.append(tabs["test_steps"].assign(plan=plan_name, standoff_m=s))
         q = list(map(float, run.config["scenario"]["q_ris"]))

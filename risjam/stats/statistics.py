@@ -3,7 +3,9 @@
 Percentile bootstraps with a fixed seed (:data:`BOOT_SEED`), two-stage over training seeds then (paired) test
 episodes (:func:`contrast_stats`, :func:`bootstrap_side`, :func:`episode_counts`); P(A better) (:func:`p_contrast`,
 :func:`prob_improvement`); the IQM; the verdict rule (:func:`verdict`); the convergence statistics of a training
-curve (:func:`convergence_stats`); the collapse rule's constants; the crossover of a curve with a level.  The
+curve (:func:`convergence_stats`); the collapse rule's constants; the crossover of a curve with a level; the
+outcome cubes of per-episode tables (:func:`common_episodes`, :func:`outcome_cube`, :func:`episode_term`,
+:func:`difference`).  The
 rationale of each choice (why the seed is the unit, why not rliable, the coverage with few seeds) is in
 :mod:`risjam.stats.claims`.
 """
@@ -16,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+
+from risjam.errors import RisjamError
 
 BOOT_SEED = 20240607
 N_BOOT = 2000
@@ -240,3 +244,37 @@ def crossover(x: Sequence[float], y: Sequence[float], level: float) -> float | N
         if y[i] <= level:
             return float(x[i - 1] + (y[i - 1] - level) / (y[i - 1] - y[i]) * (x[i] - x[i - 1]))
     return None
+
+
+# ---------------------------------------------------------------------------------- outcome cubes (per-episode tables)
+def common_episodes(*frames: pd.DataFrame) -> np.ndarray:
+    """The episode indices present for every seed (and setting) of every frame: the ones that pair up."""
+    common: set | None = None
+    for f in frames:
+        keys = [c for c in f.columns if c not in ("episode", "mean_rate", "sum_rate", "final_distance", "reached")]
+        for _, g in f.groupby(keys, sort=False):
+            common = set(g["episode"]) if common is None else common & set(g["episode"])
+    return np.array(sorted(common or ()), dtype=int)
+
+
+def outcome_cube(df: pd.DataFrame, by: Sequence[str], settings: Sequence[tuple], episodes: np.ndarray,
+                 metric: str = "mean_rate") -> np.ndarray:
+    """Outcomes (L, S, E) of one system: the ``settings`` of the columns ``by``, its seeds (sorted), ``episodes``."""
+    seeds = np.sort(df["seed"].unique())
+    s = df.set_index([*by, "seed", "episode"])[metric]
+    full = pd.MultiIndex.from_tuples([(*k, sd, e) for k in settings for sd in seeds for e in episodes])
+    v = s.reindex(full).to_numpy(float).reshape(len(settings), seeds.size, episodes.size)
+    if np.isnan(v).any():
+        raise RisjamError(f"incomplete beyond table: a seed lacks some of the settings {list(settings)} or episodes")
+    return v
+
+
+def episode_term(system: str, values: np.ndarray, counts: np.ndarray, learned: bool) -> Term:
+    """A :class:`Term` from per-seed, per-episode values (S, E): point (S,), episode replicates (n_boot, S)."""
+    return Term(system, 1.0, values.mean(axis=1), counts @ values.T / values.shape[1], learned)
+
+
+def difference(a: Term, b: Term | None, key: str) -> tuple[float, float, float]:
+    """A - B (or A alone) with its two-stage CI: ``contrast_stats``."""
+    st = contrast_stats([a], [b] if b is not None else [], +1, key)
+    return st["diff"], st["ci_lo"], st["ci_hi"]

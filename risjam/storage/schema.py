@@ -310,10 +310,11 @@ def write_table(df: pd.DataFrame, path: str | os.PathLike, table: Table, compres
 
 
 # --- beyond the paper (risjam.protocol.beyond, Figs 12-15): test-time experiments, one row per test episode ---
+# (no sum_rate: every mission has T_w = 300 slots, so it is 300 x mean_rate; files written with it still read, the
+# column dropped: it is left out to keep results/ within its size budget)
 _BEYOND_OUTCOME = {
     "episode": "int64",  # 0-based test episode (fading key (TEST_STREAM, episode), as in test_episodes)
     "mean_rate": "float64",  # (1/T_w) sum_t R_U^t, bit/s/Hz
-    "sum_rate": "float64",  # sum_t R_U^t
     "final_distance": "float64",  # ||q_{T_w} - q_F||, m
     "reached": "int64",  # 1 if final_distance <= the scenario's goal radius
 }
@@ -382,7 +383,29 @@ BEYOND_RIS_SIZE = Table(
     "Fig 15: phase settings along a fixed flight for RIS sizes N = n_x n_y; one row per (system, N, seed, episode).",
 )
 
-BEYOND_TABLES = {t.name: t for t in (BEYOND_CSI, BEYOND_PHASE_BITS, BEYOND_JAMMER_MOTION, BEYOND_RIS_SIZE)}
+BEYOND_VALIDITY = Table(
+    "beyond_validity",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "plan": "string",  # committed (the system as committed: policy, reference flight, plan) | replanned (Baseline 3
+        # planned under the bounded model of the row)
+        "model": "string",  # distance | evm | noise (one bound alone) | all (the three together); the paper's model
+        # is test_episodes (same episodes)
+        "ris_min_distance_m": "float64",  # the scenario keys of the row's model
+        "evm": "float64",
+        "noise_dbm": "float64",
+        "seed": "int64",
+        "duration_s": "float64",
+        **_BEYOND_OUTCOME,
+    },
+    ("algo", "n_elements", "plan", "model", "seed", "duration_s", "episode"),
+    "Fig 16: every system re-tested under each physical bound and all of them; one row per (system, plan, model, "
+    "seed, T, episode).",
+)
+
+BEYOND_TABLES = {t.name: t for t in (BEYOND_CSI, BEYOND_PHASE_BITS, BEYOND_JAMMER_MOTION, BEYOND_RIS_SIZE,
+                                     BEYOND_VALIDITY)}
 
 # --- verdict tables of risjam.stats.report (claims.csv, goal_reach.csv, convergence.csv) ---
 CLAIMS = Table(
@@ -592,6 +615,64 @@ COMPARE = Table(
     },
     ("system_a", "run", "system_b", "metric", "duration_s"),
     "One row per (compared system, committed system, metric, T): A - B, its CI, P(A better), verdict.",
+)
+
+FINDINGS_VALIDITY = Table(
+    "findings_validity",
+    {
+        **_FINDINGS_SYSTEM,
+        "plan": "string",  # committed | replanned (Baseline 3 planned under the bounded model)
+        "model": "string",  # distance | evm | noise | all
+        "duration_s": "float64",
+        "seeds": "int64",
+        "episodes": "int64",  # test episodes common to both models (paired)
+        "paper_rate": "float64",  # mean rate under the paper's model (the committed plan for replanned rows)
+        "rate": "float64",  # mean rate under the bounded model
+        "diff": "float64",  # rate - paper_rate, paired per seed and episode
+        "ci_lo": "float64",
+        "ci_hi": "float64",
+        "ratio": "float64",  # rate / paper_rate
+        "paper_reached": "float64",  # fraction of test episodes ending within the goal radius (1b), paper's model
+        "reached": "float64",  # the same under the bounded model
+        "planner_plan": "string",  # the Baseline 3 plan of the gap: committed | replanned, whichever earns more under
+        # the model (both are a local optimiser's plans: lower bounds of the model's optimum); "" without Baseline 3
+        "planner_rate": "float64",  # that plan's mean rate under the model (NaN without Baseline 3)
+        "fraction": "float64",  # rate / planner_rate: the optimality gap under the bounded model (1 for that plan)
+        "fraction_ci_lo": "float64",  # its 95 % two-stage CI (seeds, then paired episodes)
+        "fraction_ci_hi": "float64",
+    },
+    ("algo", "n_elements", "plan", "model", "duration_s"),
+    "What each bound of the model does to each system's rate, and its optimality gap under that model (Fig 16).",
+    optional=("planner_rate", "fraction", "fraction_ci_lo", "fraction_ci_hi"),
+)
+
+VALIDITY_CLAIMS = Table(
+    "validity_claims",
+    {
+        "claim_id": "string",  # as in claims.csv
+        "group": "string",
+        "statement": "string",
+        "metric": "string",
+        "duration": "string",
+        "system_a": "string",
+        "system_b": "string",
+        "paper_direction": "string",
+        "verdict": "string",  # under the paper's model (claims.csv)
+        "diff": "float64",
+        "ci_lo": "float64",
+        "ci_hi": "float64",
+        "bounded_verdict": "string",  # the same claim on the test episodes under all bounds; "Not re-tested" for a
+        # training-curve claim (the systems were not re-trained)
+        "bounded_diff": "float64",
+        "bounded_ci_lo": "float64",
+        "bounded_ci_hi": "float64",
+        "flipped": "bool",  # bounded_verdict differs from verdict
+        "cause": "string",  # for a flip: the seeds whose removal from the bounded test restores the paper-model verdict
+        # ("system seed k; ..."), or "no single seed"
+    },
+    ("claim_id",),
+    "Each claim's verdict under the paper's model and under the bounded model (all bounds), with the seed behind a flip.",
+    optional=("bounded_diff", "bounded_ci_lo", "bounded_ci_hi"),  # NaN: not re-tested
 )
 
 # --- where each system earns its rate (risjam.stats.findings.ris_proximity): distance to the RIS point q_R ---

@@ -51,8 +51,9 @@ unconstrained optimiser parks a slot on the RIS point (d_RU -> 1e-11 m, a rate o
 planner keeps d >= ``standoff_m`` = 1 m, the reference distance of ρ (the far-field model is not meant for less); the
 paper's problem has no such constraint and the learners are not held to it (0 turns it off).  ``ris_standoff_m``
 raises the RIS's alone (d_RU >= max(standoff_m, ris_standoff_m) at every slot, a constraint of the augmented
-Lagrangian like the others; 0, the default, keeps the 1 m every committed plan was made with).
-:data:`FAR_FIELD_STANDOFF_M` = 10 m (``--hp ris_standoff_m=10``) covers the deep-null zone next to the RIS, where
+Lagrangian like the others).  The default is :data:`FAR_FIELD_STANDOFF_M` = 10 m, the admissible plan the learners
+are measured against (``--hp ris_standoff_m=0`` gives the 1 m plan of the paper's unbounded model, whose optimum is
+earned where that model is not valid).  10 m covers the deep-null zone next to the RIS, where
 Dinkelbach cancels the jammer by 85-110 dB (about 3 m for N = 20, 5-6 m for N = 40), and N = 20's far-field distance
 2D²/λ = 20.5 λ = 8.2 m at ≈ 755 MHz (the carrier at which ρ = -30 dB at 1 m is the free-space loss): at T = 30 s the
 unbounded plan passes 1.4 m from q_R and earns 80-83 % of its rate within 10 m of it.
@@ -131,7 +132,7 @@ class PlannerConfig:
     null_smoothing: float = 0.02  # softplus width of the surrogate's jammer-null threshold, relative to |h_JU|
     objective_scale: float = 1.0  # merit = -scale * mean rate + penalties
     standoff_m: float = 1.0  # keep ||q_t - q_X|| >= this for X = BS, jammer, RIS (0: off; see the module docstring)
-    ris_standoff_m: float = 0.0  # keep ||q_t - q_R|| >= max(standoff_m, this) at every slot (FAR_FIELD_STANDOFF_M)
+    ris_standoff_m: float = FAR_FIELD_STANDOFF_M  # keep ||q_t - q_R|| >= max(standoff_m, this) at every slot
     evaluate_dinkelbach: bool = True  # score the chosen plan with Dinkelbach phases on the K planning draws
 
     def to_dict(self) -> dict[str, Any]:
@@ -146,6 +147,12 @@ class PlannerConfig:
     def ris_distance_m(self) -> float:
         """The stand-off from q_R the plan keeps: max(standoff_m, ris_standoff_m) (0: none)."""
         return max(self.standoff_m, self.ris_standoff_m)
+
+
+def recorded_planner_config(record: Mapping[str, Any]) -> PlannerConfig:
+    """The settings a plan or run was made with, from its record (``config.json`` "planner"): a setting added later
+    and not recorded takes the value of :data:`_LATER_SETTINGS` (the one it was made with), not today's default."""
+    return planner_config({**_LATER_SETTINGS, **dict(record)})
 
 
 def planner_config(overrides: Mapping[str, Any] | None = None, base: PlannerConfig | None = None) -> PlannerConfig:
@@ -345,14 +352,16 @@ class Plan:
     planner: dict[str, Any]
 
     def to_bytes(self) -> bytes:
-        """The plan as ``.npz`` bytes (accelerations, positions, history arrays and a JSON ``meta``)."""
+        """The plan as compressed ``.npz`` bytes (accelerations, positions, history arrays and a JSON ``meta``;
+        compressed since the committed plans count against the results/ size budget: -37 %; a plan written
+        uncompressed by an earlier version reads the same)."""
         import io
 
         meta = {k: getattr(self, k) for k in ("start", "objective", "objective_dinkelbach", "final_distance",
                                                "goal_radius", "reachable", "scaled_slots", "seconds",
                                                "seconds_dinkelbach", "starts", "scenario", "planner")}
         buf = io.BytesIO()
-        np.savez(buf, accelerations=self.accelerations, positions=self.positions,
+        np.savez_compressed(buf, accelerations=self.accelerations, positions=self.positions,
                  meta=np.array(json.dumps(meta, default=float)),
                  **{f"history_{k}": v for k, v in self.history.items()})
         return buf.getvalue()

@@ -80,11 +80,11 @@ def load_plan(path: Path):
 def cached_plan(sc: Scenario, run_dir: Path, cfg=None, log: Log | None = None):
     """The run's plan for the mission of scenario ``sc`` (made for ``planner.planning_scenario(sc)``): loaded if
     cached for the same scenario and settings, else planned and cached.  ``cfg``: default the run's recorded one."""
-    from risjam.systems.planner import plan, planner_config, planning_scenario
+    from risjam.systems.planner import plan, planning_scenario, recorded_planner_config
 
     config = _read_run_config(run_dir)
     if cfg is None:
-        cfg = planner_config(config.get("planner", {}))
+        cfg = recorded_planner_config(config.get("planner", {}))
     sc = planning_scenario(sc)
     path = plan_path(run_dir, sc, config.get("scenario", {}).get("q_jammer"))
     if path.is_file():
