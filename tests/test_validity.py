@@ -250,3 +250,17 @@ def test_the_gap_takes_the_better_of_the_two_plans():
                       / committed)
     assert eff.loc[("baseline3", "committed")].fraction == 1.0
     assert np.isclose(eff.loc[("baseline3", "replanned")].fraction, (committed - 0.5) / committed)
+
+
+def test_the_cli_defaults_are_the_experiments_bounds():
+    """`risjam beyond validity` spells its defaults out (Typer needs them at import); they must be BOUNDS and
+    GRID_DURATIONS.  Bug caught: one of the two edited without the other."""
+    import inspect
+
+    from risjam.cli import beyond_validity_cmd
+
+    params = inspect.signature(beyond_validity_cmd).parameters
+    assert params["distance"].default == pv.BOUNDS["distance"]["ris_min_distance_m"]
+    assert params["evm"].default == pv.BOUNDS["evm"]["evm"]
+    assert params["noise_dbm"].default == pv.BOUNDS["noise"]["noise_dbm"]
+    assert [float(t) for t in params["grid"].default.split(",")] == list(pv.GRID_DURATIONS)
