@@ -84,9 +84,7 @@ def _expected_rates(bv: pd.DataFrame, te: pd.DataFrame) -> dict[tuple[str, int, 
 def test_fig16_draws_two_panels_in_a_stable_order(fig):
     assert len(fig.axes) == 2
     ticks = [t.get_text().split("\n")[0] for t in fig.axes[0].get_xticklabels()]
-    assert ticks == ["TD3, N=20", "Baseline 1 (w/o RIS)", "Baseline 3 (planned, full CSI)",
-                     "Baseline 3 (planned, full CSI)"]
-    assert "re-planned" in fig.axes[0].get_xticklabels()[3].get_text()
+    assert ticks == ["TD3, N=20", "Baseline 1 (w/o RIS)", "Baseline 3, committed plan", "Baseline 3, re-planned"]
     legend = [t.get_text() for t in fig.legends[0].get_texts()]
     assert legend == ["paper's model (unbounded)", "R-U distance ≥ 10 m", "EVM 8 %", "σ² = -109 dBm", "all bounds"]
 

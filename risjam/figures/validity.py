@@ -69,8 +69,8 @@ def _order(entry: Entry) -> tuple:
 def _label(entry: Entry) -> str:
     algo, n, plan = entry
     label = system_style(algo, n).label
-    if algo == PLANNER:
-        label += {COMMITTED: "\ncommitted plan", REPLANNED: "\nre-planned per model"}.get(plan, f"\n{plan}")
+    if algo == PLANNER:  # short: two Baseline 3 labels side by side would overlap
+        label = "Baseline 3, " + {COMMITTED: "committed plan", REPLANNED: "re-planned"}.get(plan, plan)
     elif plan != COMMITTED:
         label += f" ({plan})"
     return label
