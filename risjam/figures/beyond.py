@@ -16,7 +16,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from risjam.figures.data import bootstrap_mean_ci, nominal_rows, require, rows_of, summarize, systems
+from risjam.figures.data import nominal_rows, require, rows_of, seed_ci, summarize, systems
 from risjam.figures.style import PAGE_W, new_figure, style, system_style
 from risjam.stats.statistics import CSI_FREE_ALGOS, at_duration, crossover, pick_duration
 
@@ -33,10 +33,6 @@ def _label(algo: str, n: int) -> str:
     return _LABELS.get(algo, system_style(algo, n).label)
 
 
-def _ci(df: pd.DataFrame, column: str = "mean_rate") -> tuple[float, float, float]:
-    return bootstrap_mean_ci(df[column].to_numpy(float), groups=df["seed"].to_numpy())
-
-
 def _reference_lines(ax: Axes, test_episodes: pd.DataFrame | None, duration_s: float, algos: Sequence[str]
                      ) -> list[tuple[str, str, float]]:
     """Horizontal mean lines with CI bands for the ``algos`` systems of test_episodes at T; (label, colour, mean)."""
@@ -49,7 +45,7 @@ def _reference_lines(ax: Axes, test_episodes: pd.DataFrame | None, duration_s: f
     for key in systems(nominal_rows(df)):
         s = system_style(*key)
         colour = _REF_STYLE.get(key[0], (s.color,))[0]
-        m, lo, hi = _ci(rows_of(nominal_rows(df), key))
+        m, lo, hi = seed_ci(rows_of(nominal_rows(df), key))
         label = _label(*key) + (f", N={key[1]}" if key[0] in _LABELS else "")
         ax.axhline(m, color=colour, ls=s.linestyle if key[0] not in _LABELS else "--", lw=1.0, label=label)
         ax.axhspan(lo, hi, color=colour, alpha=0.15, lw=0)
@@ -80,7 +76,7 @@ def fig12(beyond_csi: pd.DataFrame, test_episodes: pd.DataFrame | None = None,
                 if imp == "nmse_db":
                     perfect = rows_of(df[(df["impairment"] == "delay_slots") & (df["level"] == 0)], key)
                     if len(perfect):
-                        m, lo, hi = _ci(perfect)
+                        m, lo, hi = seed_ci(perfect)
                         ax.axhline(m, color=s.color, ls=(0, (4, 2)), lw=0.8, label=f"{name}, perfect CSI")
                 st = summarize(rows_of(sub, key), "mean_rate", by=("level",))
                 if len(st) == 0:
@@ -194,7 +190,7 @@ def fig14(beyond_jammer_motion: pd.DataFrame, duration_s: float | None = None) -
                     if st["jammer_motion"] != "static":
                         for p in params[1:]:
                             pick &= np.isclose(sub[p].to_numpy(float), float(st[p]))
-                    stats.append(_ci(sub[pick], column) if pick.any() else (np.nan, np.nan, np.nan))
+                    stats.append(seed_ci(sub[pick], column) if pick.any() else (np.nan, np.nan, np.nan))
                 m, lo, hi = (np.array(v) for v in zip(*stats, strict=True))
                 x = np.arange(len(settings)) + (i - (len(keys) - 1) / 2) * width
                 ax.bar(x, m, width * 0.92, color=colour, alpha=0.85, edgecolor="white", lw=0.3,
@@ -245,14 +241,14 @@ def fig15(beyond_ris_size: pd.DataFrame, test_episodes: pd.DataFrame | None = No
             if te is not None:
                 for key in systems(te[te["algo"] == "td3"]):
                     s = system_style(*key)
-                    m, lo, hi = _ci(rows_of(te, key))
+                    m, lo, hi = seed_ci(rows_of(te, key))
                     ax.errorbar([key[1]], [m], yerr=[[m - lo], [hi - m]], color=s.color, marker="*", ms=8, ls="none",
                                 capsize=2, elinewidth=0.7, label=f"{s.label} (trained at this N)")
                     if key[1] not in ns:
                         ns.append(key[1])
                 for key in systems(te[te["algo"] == "baseline1"]):
                     s = system_style(*key)
-                    m, lo, hi = _ci(rows_of(te, key))
+                    m, lo, hi = seed_ci(rows_of(te, key))
                     ax.axhline(m, color=s.color, ls=s.linestyle, lw=1.0, label=s.label)
                     ax.axhspan(lo, hi, color=s.color, alpha=0.15, lw=0)
         ax.set_xscale("log")

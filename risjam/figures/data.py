@@ -159,12 +159,18 @@ def bootstrap_curve_ci(
     return mean, lo, hi
 
 
+def seed_ci(df: pd.DataFrame, column: str = "mean_rate") -> tuple[float, float, float]:
+    """Mean of ``column`` over the rows and its bootstrap CI, two-stage over the ``seed`` column when it holds several
+    (:func:`bootstrap_mean_ci`; NaN for no rows)."""
+    return bootstrap_mean_ci(df[column].to_numpy(float), groups=df["seed"].to_numpy() if "seed" in df else None)
+
+
 def summarize(df: pd.DataFrame, column: str, by: Sequence[str] = ("duration_s",)) -> pd.DataFrame:
     """Per group: n, mean and std of ``column`` over the seed-episode rows, and its bootstrap CI (lo, hi), two-stage
     over seeds when the group has several (see :func:`bootstrap_mean_ci`)."""
     out = []
     for vals, g in df.groupby(list(by), sort=True):
         vals = vals if isinstance(vals, tuple) else (vals,)
-        mean, lo, hi = bootstrap_mean_ci(g[column].to_numpy(float), groups=g["seed"].to_numpy() if "seed" in g else None)
+        mean, lo, hi = seed_ci(g, column)
         out.append((*vals, len(g), mean, lo, hi, float(g[column].std(ddof=1)) if len(g) > 1 else 0.0))
     return pd.DataFrame(out, columns=[*by, "n", "mean", "lo", "hi", "std"])

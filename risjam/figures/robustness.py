@@ -15,12 +15,12 @@ from matplotlib.figure import Figure
 from risjam.errors import RisjamError
 from risjam.figures.data import (
     at_jammer,
-    bootstrap_mean_ci,
     jammer_positions,
     landmark_jammer,
     most_frequent_jammer,
     require,
     rows_of,
+    seed_ci,
     systems,
 )
 from risjam.figures.style import PAGE_W, new_figure, style, system_style
@@ -62,8 +62,7 @@ def fig11(test_episodes: pd.DataFrame, landmarks: pd.DataFrame | None = None,
             for i, key in enumerate(keys):
                 s = system_style(*key)
                 sub = rows_of(df, key)
-                stats = [bootstrap_mean_ci(r[column].to_numpy(float), groups=r["seed"].to_numpy())
-                         for r in (at_jammer(sub, p) for p in positions)]
+                stats = [seed_ci(r, column) for r in (at_jammer(sub, p) for p in positions)]
                 m, lo, hi = (np.array(v) for v in zip(*stats, strict=True))
                 x = np.arange(len(positions)) + (i - (len(keys) - 1) / 2) * width
                 ax.bar(x, m, width * 0.92, color=s.color, alpha=0.85, label=s.label,

@@ -29,7 +29,7 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from risjam.figures.data import bootstrap_mean_ci, nominal_rows, require, rows_of
+from risjam.figures.data import nominal_rows, require, rows_of, seed_ci
 from risjam.figures.style import PAGE_W, new_figure, style, system_style
 from risjam.stats.statistics import at_duration, pick_duration
 
@@ -97,12 +97,6 @@ def _model_label(model: str, df: pd.DataFrame) -> str:
     return model
 
 
-def _ci(df: pd.DataFrame) -> Stat:
-    if len(df) == 0:
-        return _NAN
-    return bootstrap_mean_ci(df["mean_rate"].to_numpy(float), groups=df["seed"].to_numpy())
-
-
 def _paired(paper: pd.DataFrame, bounded: pd.DataFrame) -> pd.DataFrame:
     """The paper-model rows on the (seed, episode) pairs of ``bounded`` (the same fading draws)."""
     keys = bounded[["seed", "episode"]].drop_duplicates()
@@ -123,9 +117,9 @@ def _stats(df: pd.DataFrame, paper: pd.DataFrame | None, entries: list[Entry], m
                     out[entry, model] = _NAN
                     continue
                 # re-planned under the paper's model is the committed plan: the same rows
-                out[entry, model] = _ci(_paired(rows_of(paper, (algo, n)), committed))
+                out[entry, model] = seed_ci(_paired(rows_of(paper, (algo, n)), committed))
             else:
-                out[entry, model] = _ci(sub[(sub["plan"] == plan) & (sub["model"] == model)])
+                out[entry, model] = seed_ci(sub[(sub["plan"] == plan) & (sub["model"] == model)])
     return out
 
 
@@ -167,12 +161,12 @@ def _planner(df: pd.DataFrame, paper: pd.DataFrame | None, models: list[str]) ->
     ref = {}
     for m in models:  # the better of its plans under the model (both are lower bounds of the model's optimum)
         if m != PAPER:
-            means = [_ci(g)[0] for _, g in rows[rows["model"] == m].groupby("plan")]
+            means = [seed_ci(g)[0] for _, g in rows[rows["model"] == m].groupby("plan")]
             ref[m] = max(means) if means else np.nan
     if PAPER in models and paper is not None:
         committed = rows[rows["plan"] == COMMITTED]
         p_rows = rows_of(paper, (PLANNER, pn))
-        ref[PAPER] = _ci(_paired(p_rows, committed) if len(committed) else p_rows)[0]
+        ref[PAPER] = seed_ci(_paired(p_rows, committed) if len(committed) else p_rows)[0]
     return pn, ref
 
 
