@@ -37,18 +37,15 @@ NOT_RETESTED = "Not re-tested"
 _EPISODE_COLUMNS = ["algo", "n_elements", "seed", "duration_s", "episode", "mean_rate", "final_distance", "reached"]
 
 
-def bounded_episodes(validity: pd.DataFrame, model: str, planner_plan: str = "replanned") -> pd.DataFrame:
-    """The test episodes under ``model`` as a nominal ``test_episodes``-like frame: every system's committed flight,
-    Baseline 3 as ``planner_plan`` (re-planned for the model by default; its committed plan where not re-planned)."""
-    df = validity[validity["model"] == model]
-    mine = df[df["plan"] == "committed"]
-    if planner_plan != "committed":
-        alt = df[df["plan"] == planner_plan]
-        if len(alt):
-            keys = set(zip(alt.algo, alt.n_elements, alt.duration_s))
-            drop = [(a, n, t) in keys for a, n, t in zip(mine.algo, mine.n_elements, mine.duration_s)]
-            mine = pd.concat([mine[~np.asarray(drop, bool)], alt], ignore_index=True)
-    return mine[_EPISODE_COLUMNS].assign(nominal=True).reset_index(drop=True)
+def _as_test(df: pd.DataFrame) -> pd.DataFrame:
+    """Rows of beyond_validity as a nominal ``test_episodes``-like frame (what ``system_scores`` reads)."""
+    return df[_EPISODE_COLUMNS].assign(nominal=True).reset_index(drop=True)
+
+
+def bounded_episodes(validity: pd.DataFrame, model: str) -> pd.DataFrame:
+    """The test episodes under ``model`` as a nominal ``test_episodes``-like frame: every system's committed flight
+    (Baseline 3's committed plan; no claim compares Baseline 3)."""
+    return _as_test(validity[(validity["model"] == model) & (validity["plan"] == "committed")])
 
 
 def _paper_rows(test_episodes: pd.DataFrame, algo: str, n: int, duration_s: float) -> pd.DataFrame:
@@ -69,11 +66,10 @@ def _gap_table(validity: pd.DataFrame, model: str, duration_s: float, n_boot: in
         return optimality_gap({}, duration_s, planner).set_index("system"), ""
     best = max(sorted(plans), key=lambda p: plans[p]["mean_rate"].mean())
     others = df[(df["algo"] != PLANNER) & (df["plan"] == "committed")]
-    scores = system_scores(pd.concat([others, plans[best]])[_EPISODE_COLUMNS].assign(nominal=True), n_boot)
+    scores = system_scores(_as_test(pd.concat([others, plans[best]])), n_boot)
     for name, g in plans.items():
         if name != best:
-            scores[f"{planner} ({name} plan)"] = system_scores(g[_EPISODE_COLUMNS].assign(nominal=True),
-                                                              n_boot)[planner]
+            scores[f"{planner} ({name} plan)"] = system_scores(_as_test(g), n_boot)[planner]
     return optimality_gap(scores, duration_s, planner).set_index("system"), best
 
 
@@ -84,10 +80,8 @@ def validity_effects(validity: pd.DataFrame, test_episodes: pd.DataFrame, durati
     gaps = {m: _gap_table(validity, m, duration_s, n_boot) for m in df["model"].unique()}  # (table, best plan)
     rows = []
     for (algo, n, plan, model), g in df.groupby(["algo", "n_elements", "plan", "model"], sort=True):
-        paper = _paper_rows(test_episodes, algo, n, duration_s)
-        if plan == "replanned":  # the re-plan against the committed plan under the paper's model (same episodes)
-            seeds = [0]
-            paper = paper[paper["seed"].isin(seeds)]
+        paper = _paper_rows(test_episodes, algo, n, duration_s)  # a re-plan: against the committed plan's rows
+        paper = paper[paper["seed"].isin(g["seed"].unique())]  # the seeds flown under the bound (all of the policy's)
         if paper.empty:
             continue
         episodes = common_episodes(g[["seed", "episode", "mean_rate"]], paper[["seed", "episode", "mean_rate"]])
