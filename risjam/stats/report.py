@@ -147,41 +147,40 @@ def gap_markdown(gap: pd.DataFrame, standoff: pd.DataFrame | None = None) -> str
     return text + "\n\n" + table(head, rows)
 
 
+def all_tables(results: str | Path, n_boot: int = N_BOOT) -> dict[str, object]:
+    """Every table the report is made of, once: :func:`compute`'s verdict tables, the stand-off table
+    (:func:`standoff_of`), the validity findings (:func:`validity_tables`) and ``ris_proximity``
+    (:func:`proximity`); an entry is None where its inputs are absent."""
+    tables = compute(results, n_boot)
+    tables["standoff"] = standoff_of(results)
+    tables.update(validity_tables(results, tables, n_boot))
+    tables["ris_proximity"] = proximity(results)
+    return tables
+
+
 def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = N_BOOT,
           report: str | Path | None = None) -> dict[str, Path]:
     """Compute every verdict of ``results`` and write claims.csv, goal_reach.csv, optimality_gap.csv, convergence.csv,
-    the findings_*.csv of the beyond experiments that were run (``risjam.stats.findings``) and claims.md; with
-    ``report``, also rewrite that report's generated section (:func:`splice_report`) from the same tables."""
+    the findings_*.csv of the beyond experiments that were run (``risjam.stats.findings``, ``risjam.stats.validity``),
+    ris_proximity.csv and claims.md; with ``report``, also rewrite that report's generated section
+    (:func:`splice_report`) from the same tables."""
     from risjam.storage.atomic import atomic_write_text
-    from risjam.storage.schema import CLAIMS, CONVERGENCE, GOAL_REACH, OPTIMALITY_GAP, write_table
+    from risjam.storage.schema import (CLAIMS, CONVERGENCE, FINDINGS_TABLES, FINDINGS_VALIDITY, GOAL_REACH,
+                                       OPTIMALITY_GAP, RIS_PROXIMITY, VALIDITY_CLAIMS, write_table)
 
     results = Path(results)
     out_dir = Path(out_dir) if out_dir is not None else results
-    tables = compute(results, n_boot)
-    paths = {
-        "claims": write_table(tables["claims"], out_dir / "claims.csv", CLAIMS),
-        "goal_reach": write_table(tables["goal_reach"], out_dir / "goal_reach.csv", GOAL_REACH),
-        "optimality_gap": write_table(tables["optimality_gap"], out_dir / "optimality_gap.csv", OPTIMALITY_GAP),
-        "convergence": write_table(tables["convergence"], out_dir / "convergence.csv", CONVERGENCE),
-    }
-    from risjam.storage.schema import FINDINGS_TABLES
-
+    tables = all_tables(results, n_boot)
     findings = fd.compute(results, n_boot)
-    for name, df in findings.items():  # only for the beyond experiments that were run
+    schemas = {"claims": CLAIMS, "goal_reach": GOAL_REACH, "optimality_gap": OPTIMALITY_GAP,
+               "convergence": CONVERGENCE, **{name: FINDINGS_TABLES[name] for name in findings},
+               "findings_validity": FINDINGS_VALIDITY, "validity_claims": VALIDITY_CLAIMS,
+               "ris_proximity": RIS_PROXIMITY}
+    paths = {}
+    for name, schema in schemas.items():  # the beyond findings only for the experiments that were run
+        df = findings[name] if name in findings else tables[name]
         if df is not None:
-            paths[name] = write_table(df, out_dir / f"{name}.csv", FINDINGS_TABLES[name])
-    tables["standoff"] = standoff_of(results)
-    tables.update(validity_tables(results, tables, n_boot))
-    from risjam.storage.schema import FINDINGS_VALIDITY, VALIDITY_CLAIMS
-
-    for name, schema in (("findings_validity", FINDINGS_VALIDITY), ("validity_claims", VALIDITY_CLAIMS)):
-        if tables.get(name) is not None:
-            paths[name] = write_table(tables[name], out_dir / f"{name}.csv", schema)
-    tables["ris_proximity"] = proximity(results)
-    if tables["ris_proximity"] is not None:
-        from risjam.storage.schema import RIS_PROXIMITY
-
-        paths["ris_proximity"] = write_table(tables["ris_proximity"], out_dir / "ris_proximity.csv", RIS_PROXIMITY)
+            paths[name] = write_table(df, out_dir / f"{name}.csv", schema)
     md = out_dir / "claims.md"
     atomic_write_text(md, claims_markdown(tables))
     paths["markdown"] = md
@@ -199,19 +198,16 @@ REPORT_END = "<!-- end of the generated tables -->"
 def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, object] | None = None,
                  findings: dict[str, pd.DataFrame | None] | None = None) -> str:
     """The generated part of ``REPORT.md``: the verdict tables (:func:`claims_markdown`), the beyond-the-paper
-    findings (``findings.tables_markdown``; a "not run" line per absent ``beyond_*.csv``) and the measured tables
-    (:func:`to_markdown`), computed from the CSVs of ``results`` (``tables`` / ``findings``: :func:`compute`'s and
-    ``findings.compute``'s output, if done already)."""
-    if tables is None:
-        tables = compute(results, n_boot)
-        tables["standoff"] = standoff_of(results)
-        tables.update(validity_tables(results, tables, n_boot))
+    findings (``findings.tables_markdown``; a "not run" line per absent ``beyond_*.csv``), the validity tables and the
+    measured tables (:func:`to_markdown`, :func:`proximity_markdown`), computed from the CSVs of ``results``
+    (``tables`` / ``findings``: :func:`all_tables`'s and ``findings.compute``'s output, if done already)."""
+    tables = tables if tables is not None else all_tables(results, n_boot)
     verdicts = claims_markdown(tables)
     beyond = fd.tables_markdown(findings if findings is not None else fd.compute(results, n_boot))
     beyond += validity_markdown(tables.get("findings_validity"), tables.get("validity_claims"))
-    prox = tables.get("ris_proximity") if tables is not None and "ris_proximity" in tables else proximity(results)
     return (verdicts + "\n## Beyond the paper\n\n" + beyond
-            + "\n## Measured tables\n\n" + to_markdown(measure(results)) + proximity_markdown(prox))
+            + "\n## Measured tables\n\n" + to_markdown(measure(results))
+            + proximity_markdown(tables.get("ris_proximity")))
 
 
 def standoff_of(results: str | Path) -> pd.DataFrame | None:
