@@ -400,8 +400,8 @@ def ris_proximity(steps: pd.DataFrame, q_ris: Sequence[float], nominal_only: boo
     """Per (algo, n_elements, seed, duration_s) of a ``test_steps`` table: the closest approach to q_R (m) and the
     share of the summed rate R_U^t earned in slots within 2 / 5 / 10 / 20 m of q_R (schema ``RIS_PROXIMITY``).
 
-    Why: the far-field RIS model and ideal hardware let a flight earn most of its rate next to the RIS (Baseline 3 at
-    T = 30 s: 1.4 m from q_R), where neither holds.  ``nominal_only``: only rows flown against the scenario's jammer
+    Why: the far-field RIS model and ideal hardware let a flight earn most of its rate next to the RIS (Baseline 3
+    planned with a 1 m stand-off, T = 30 s: 1.4 m from q_R), where neither holds.  ``nominal_only``: only rows flown against the scenario's jammer
     (the robustness positions are other missions).  Pure: reads no files; a system with zero summed rate gets shares
     0 (the table admits no NaN).  Rows are sorted by the key.
     """
