@@ -23,14 +23,17 @@ curve), and every comparison is between systems' per-seed scores:
   system) -- the Mann-Whitney statistic of rliable's ``probability_of_improvement``, on point scores.
 * **coverage with few seeds**: the percentile bootstrap over seeds is anti-conservative when there are few of them;
   on normal data with a true difference its nominal 95 % CI covered the truth in 78 % of trials with 3 seeds per
-  system, 88 % with 5 and 93 % with 10 (400 trials each).  Verdicts from 3 seeds are therefore provisional; the
-  P(A better) column and the per-seed values show how clear-cut they are.
+  system, 88 % with 5 and 93 % with 10 (400 trials each).  That is why the bootstrap no longer decides (below).
 * **interquartile mean** (:func:`iqm`, = ``scipy.stats.trim_mean(x, 0.25)`` over a system's seed scores, as rliable): the same
   contrast with IQMs instead of means; it differs from the mean only with four or more seeds.
 
-**Verdict rule** (:data:`VERDICT_RULE`, written into ``claims.md``): **Reproduced** only when the CI of the
-difference excludes 0 in the paper's direction; **Contradicted** when it excludes 0 the other way; **Inconclusive**
-otherwise.  Comparisons with the co-phased straight reference use the same rule with "the learned system is better"
+**Verdict rule** (:data:`VERDICT_RULE`, written into ``claims.md``; :func:`risjam.stats.statistics.decide`):
+**Reproduced** only when the 95 % Welch t CI of the difference over per-seed means excludes 0 in the paper's
+direction; **Contradicted** when it excludes 0 the other way; **Inconclusive** otherwise.  Welch and not the
+bootstrap: on A/A nulls fitted to the committed episodes (:mod:`risjam.stats.calibration`, ``calibration.csv``) the
+two-stage percentile bootstrap declared a difference in 12-17 % of trials at 5 seeds and 8-11 % at 10, Welch in
+0.9-5.1 % (Colas, Sigaud & Oudeyer 2019 find the bootstrap anti-conservative at small samples and recommend Welch).
+The bootstrap CI stays as a description (``boot_lo``, ``boot_hi``) with its verdict (``verdict_bootstrap``).  Comparisons with the co-phased straight reference use the same rule with "the learned system is better"
 as the direction (verdicts *Better* / *Worse* / *Inconclusive*).
 
 **Why not rliable.** ``rliable`` 1.2.0 installs, but ``from rliable import library`` fails: it needs ``arch`` >= 5.3.1,
@@ -54,14 +57,17 @@ import pandas as pd
 
 from risjam.stats.measures import (SystemScores, convergence_table, goal_reach, optimality_gap, read_results,
                                    system_scores, test_term, train_term)
-from risjam.stats.statistics import N_BOOT, contrast_stats, system_label, verdict
+from risjam.stats.statistics import N_BOOT, decide, system_label
 from risjam.storage.schema import TRAIN
 
 T_NOMINAL = 30.0
-VERDICT_RULE = ("Verdict rule: **Reproduced** only when the 95 % bootstrap CI of the difference (over training "
-                "seeds, then test episodes) excludes 0 in the paper's direction; **Contradicted** when it excludes 0 "
-                "the other way; **Inconclusive** otherwise -- in particular whenever a learned system has a single "
-                "training seed, whose CI over seeds is unbounded.")
+VERDICT_RULE = ("Verdict rule: **Reproduced** only when the 95 % Welch t CI of the difference of the means over "
+                "training seeds (per-seed scores; a one-sample t against a non-learning run or for a slope) excludes 0 "
+                "in the paper's direction; **Contradicted** when it excludes 0 the other way; **Inconclusive** "
+                "otherwise -- in particular whenever a learned system has a single training seed, whose spread is "
+                "unknown. Beside it: Welch's p, the exact permutation p over seeds (a dominance check), the seeds per "
+                "system Welch needs for 80 % power at the observed effect, and the two-stage bootstrap CI of the "
+                "earlier rule with that rule's verdict, so that every change of verdict can be traced.")
 
 
 
@@ -143,8 +149,9 @@ def reference_claims(systems: Sequence[str], duration: float = T_NOMINAL) -> lis
 
 
 CLAIM_COLUMNS = ["claim_id", "group", "figure", "statement", "metric", "duration", "system_a", "system_b",
-                 "paper_direction", "seeds_a", "seeds_b", "mean_a", "mean_b", "diff", "ci_lo", "ci_hi", "iqm_a",
-                 "iqm_b", "iqm_diff", "p_improve", "verdict"]
+                 "paper_direction", "seeds_a", "seeds_b", "mean_a", "mean_b", "diff", "ci_lo", "ci_hi", "p_value",
+                 "df", "p_perm", "seeds_needed", "boot_lo", "boot_hi", "iqm_a", "iqm_b", "iqm_diff", "p_improve",
+                 "verdict", "verdict_bootstrap"]
 
 
 def _side_name(side: Sequence[tuple[str, float]]) -> str:
@@ -191,15 +198,14 @@ def evaluate_claims(claims: Sequence[Claim], scores: dict[str, SystemScores], co
             make = lambda s, w: test_term(scores[s], c.metric, how, common, w)  # noqa: E731
         side_a = [make(s, w) for s, w in c.side_a]
         side_b = [make(s, w) for s, w in c.side_b]
-        stats = contrast_stats(side_a, side_b, c.direction, c.claim_id)
         words = ("Reproduced", "Contradicted", "Inconclusive") if c.group == "paper" else (
             "Better", "Worse", "Inconclusive")
         rows.append({"claim_id": c.claim_id, "group": c.group, "figure": c.figure, "statement": c.statement,
                      "metric": c.metric, "duration": duration, "system_a": _side_name(c.side_a),
                      "system_b": _side_name(c.side_b), "paper_direction": ">" if c.direction > 0 else "<",
                      "seeds_a": min(t.point.size for t in side_a),
-                     "seeds_b": min((t.point.size for t in side_b), default=0), **stats,
-                     "verdict": verdict(stats["ci_lo"], stats["ci_hi"], c.direction, words)})
+                     "seeds_b": min((t.point.size for t in side_b), default=0),
+                     **decide(side_a, side_b, c.direction, c.claim_id, words)})
     return pd.DataFrame(rows, columns=CLAIM_COLUMNS), skipped
 
 
@@ -211,12 +217,15 @@ def claims_for(scores: dict[str, SystemScores]) -> list[Claim]:
 
 
 def compute(results: str | Path, n_boot: int = N_BOOT) -> dict[str, object]:
-    """Every verdict table of a results directory: ``claims``, ``goal_reach``, ``convergence`` (DataFrames) and
-    ``skipped`` (claims without data, with the reason)."""
+    """Every verdict table of a results directory: ``claims``, ``goal_reach``, ``convergence``, ``calibration`` (the
+    rule's false-positive rate on nulls fitted to these results; empty below 3 seeds) (DataFrames) and ``skipped``
+    (claims without data, with the reason)."""
+    from risjam.stats.calibration import calibration_table
+
     train, nominal, _ = read_results(Path(results))
     empty_train = pd.DataFrame({c: pd.Series(dtype=d) for c, d in TRAIN.columns.items()})
     conv = convergence_table(train if train is not None else empty_train)
     scores = system_scores(nominal, n_boot)
     table, skipped = evaluate_claims(claims_for(scores), scores, conv)
     return {"claims": table, "goal_reach": goal_reach(scores), "optimality_gap": optimality_gap(scores),
-            "convergence": conv, "skipped": skipped}
+            "convergence": conv, "calibration": calibration_table(nominal), "skipped": skipped}

@@ -2,12 +2,13 @@
 
 For each system A of the given runs, each system B of ``--results`` (the committed reproduction), each metric and each
 mission duration T both were tested at: the difference A - B of the means over training seeds of the per-seed mean
-test metric at the nominal jammer, its 95 % two-stage bootstrap CI (seeds, then test episodes), P(A better) and the
-verdict -- the statistics of the REPORT (``measures.system_scores``, ``measures.test_term``,
-``statistics.contrast_stats``, ``statistics.verdict``), so a user's agent is judged exactly as the paper's systems are in the REPORT.
+test metric at the nominal jammer, its 95 % Welch t CI over seeds, Welch's p, the exact permutation p, the seeds
+needed for 80 % power, the two-stage bootstrap CI as a description, P(A better) and the verdict -- the statistics of
+the REPORT (``measures.system_scores``, ``measures.test_term``, ``statistics.decide``), so a user's agent is judged
+exactly as the paper's systems are in the REPORT.
 
 Better direction per metric: ``mean_rate`` higher, ``final_distance`` lower, ``reached`` (the fraction of test
-episodes ending within the goal radius, 0-1) higher.  Verdict: **Better** when the CI excludes 0 in that direction,
+episodes ending within the goal radius, 0-1) higher.  Verdict: **Better** when the Welch CI excludes 0 in that direction,
 **Worse** when it excludes 0 the other way, **Inconclusive** otherwise -- always when a learned side has a single
 training seed (its CI over seeds is unbounded).  A run whose ``config.json`` says ``"learned": false`` (a scripted
 policy) has no training randomness: only its episodes are resampled.
@@ -25,16 +26,20 @@ import pandas as pd
 
 from risjam.errors import RisjamError
 from risjam.stats.measures import system_scores, test_term
-from risjam.stats.statistics import N_BOOT, contrast_stats, verdict
-from risjam.storage.schema import COMPARE, write_table
+from risjam.stats.statistics import N_BOOT, decide
+from risjam.storage.schema import COMPARE, VERDICT_COLUMNS, write_table
 
 #: metric -> +1 if higher is better, -1 if lower is better
 DIRECTIONS = {"mean_rate": +1, "final_distance": -1, "reached": +1}
 WORDS = ("Better", "Worse", "Inconclusive")
-RULE = ("Verdict rule (as in the REPORT): **Better** only when the 95 % bootstrap CI of A - B (over training seeds, "
-        "then test episodes) excludes 0 in the metric's better direction (rate: higher, finishing distance: lower, "
-        "goal reached: higher); **Worse** when it excludes 0 the other way; **Inconclusive** otherwise -- in "
-        "particular whenever a learned system has a single training seed.")
+RULE = ("Verdict rule (as in the REPORT): **Better** only when the 95 % Welch t CI of A - B on the per-seed means "
+        "excludes 0 in the metric's better direction (rate: higher, finishing distance: lower, goal reached: higher); "
+        "**Worse** when it excludes 0 the other way; **Inconclusive** otherwise -- in particular whenever a learned "
+        "system has a single training seed. A non-learning side (a planner, a reference, a --scripted policy) is a "
+        "constant: one-sample t; with no learned side, the CI is the test episodes' bootstrap. Measured "
+        "false-positive rate on A/A nulls fitted to the committed results: 0.9-5.1 % at 5 and 10 seeds "
+        "(calibration.csv; the earlier two-stage bootstrap rule: 8-17 %). compare.csv keeps the bootstrap CI "
+        "(boot_lo, boot_hi) and that rule's verdict (verdict_bootstrap) beside it.")
 
 
 def _nominal(test: pd.DataFrame) -> pd.DataFrame:
@@ -86,7 +91,7 @@ def compare(runs: Sequence[str | os.PathLike], results: str | os.PathLike = "res
                     d = DIRECTIONS[metric]
                     for t in common:
                         ta, tb = test_term(a, metric, t, [t]), test_term(b, metric, t, [t])
-                        st = contrast_stats([ta], [tb], d, f"compare-{name_a}-{name_b}-{metric}-{t:g}")
+                        st = decide([ta], [tb], d, f"compare-{name_a}-{name_b}-{metric}-{t:g}", WORDS)
                         ja = int(np.nonzero(np.isclose(a.durations, t))[0][0])
                         jb = int(np.nonzero(np.isclose(b.durations, t))[0][0])
                         rows.append({"system_a": name_a, "run": str(run), "system_b": name_b, "metric": metric,
@@ -94,8 +99,8 @@ def compare(runs: Sequence[str | os.PathLike], results: str | os.PathLike = "res
                                      "episodes_a": int(a.episodes[:, ja].min()),
                                      "episodes_b": int(b.episodes[:, jb].min()),
                                      "mean_a": st["mean_a"], "mean_b": st["mean_b"], "diff": st["diff"],
-                                     "ci_lo": st["ci_lo"], "ci_hi": st["ci_hi"], "p_better": st["p_improve"],
-                                     "verdict": verdict(st["ci_lo"], st["ci_hi"], d, WORDS)})
+                                     **{k: st[k] for k in VERDICT_COLUMNS}, "p_better": st["p_improve"],
+                                     "verdict": st["verdict"], "verdict_bootstrap": st["verdict_bootstrap"]})
     if not rows:
         raise RisjamError(f"no mission duration T tested both by {', '.join(map(str, runs))} and by {results}")
     return pd.DataFrame(rows, columns=list(COMPARE.columns))
@@ -115,11 +120,12 @@ def to_markdown(df: pd.DataFrame) -> str:
     blocks = []
     for metric in (m for m in DIRECTIONS if m in set(df.metric)):
         sub = df[df.metric == metric]
-        head = ["A", "B", "T (s)", "seeds A/B", "episodes A/B", "mean A", "mean B", "A - B", "95 % CI", "P(A better)",
-                "verdict"]
+        head = ["A", "B", "T (s)", "seeds A/B", "episodes A/B", "mean A", "mean B", "A - B", "95 % CI (Welch)",
+                "p (Welch)", "P(A better)", "verdict"]
         body = [(r.system_a, r.system_b, f"{r.duration_s:g}", f"{r.seeds_a}/{r.seeds_b}",
                  f"{r.episodes_a}/{r.episodes_b}", _num(r.mean_a), _num(r.mean_b), _num(r.diff),
-                 f"[{_num(r.ci_lo)}, {_num(r.ci_hi)}]", f"{r.p_better:.2f}", r.verdict)
+                 f"[{_num(r.ci_lo)}, {_num(r.ci_hi)}]", "–" if np.isnan(r.p_value) else f"{r.p_value:.3f}",
+                 f"{r.p_better:.2f}", r.verdict)
                 for r in sub.itertuples()]
         blocks.append(f"**{_NAMES[metric]}** ({'higher' if DIRECTIONS[metric] > 0 else 'lower'} is better)\n\n"
                       + table(head, body))

@@ -33,6 +33,34 @@ def to_markdown(tables: dict[str, pd.DataFrame]) -> str:
     return "\n\n".join(parts) + "\n"
 
 
+def _p(v: float) -> str:
+    return "–" if not np.isfinite(v) else "< 0.001" if v < 0.001 else f"{v:.3f}"
+
+
+def _seeds(v: float) -> str:
+    return "–" if np.isnan(v) else "> 10000" if v == np.inf else f"{v:.0f}"
+
+
+def calibration_markdown(cal: pd.DataFrame | None) -> str:
+    """The rule's measured false-positive rates (calibration.csv), or a line saying they were not measured."""
+    if cal is None or cal.empty:
+        return ("Error rate of the rule: not measured on these results (the A/A nulls are fitted to systems with at "
+                "least 3 seeds; risjam.stats.calibration).")
+    wide = cal.pivot_table(index=["null", "kind"], columns=["rule", "seeds"], values="false_positive_rate",
+                           sort=False)
+    se = cal.pivot_table(index=["null", "kind"], columns=["rule", "seeds"], values="mc_se", sort=False)
+    seeds = sorted(set(cal.seeds))
+    rows = [[null, kind, *(f"{wide.loc[(null, kind), (rule, s)]:.1%} ± {se.loc[(null, kind), (rule, s)]:.1%}"
+                           for rule in ("welch", "bootstrap") for s in seeds)] for null, kind in wide.index]
+    head = ["A/A null fitted to", "kind", *(f"{'Welch (decides)' if rule == 'welch' else 'bootstrap (earlier)'}, "
+                                           f"{s} seeds" for rule in ("welch", "bootstrap") for s in seeds)]
+    trials = ", ".join(f"{r}: {int(cal[cal.rule == r].trials.iloc[0])}" for r in ("welch", "bootstrap"))
+    return ("Error rate of the rule (calibration.csv): the fraction of A/A trials (two systems of equal true mean, "
+            "or one against its own mean, drawn with the between-seed spread, the paired episode effect and the "
+            "episode noise fitted to the committed test episodes at T = 30 s) in which the 95 % interval excludes 0; "
+            f"nominal 5 %, ± its Monte-Carlo standard error; trials per cell {trials}.\n\n" + table(head, rows))
+
+
 def _iqm_note(r) -> str:
     same = abs(r.iqm_diff - r["diff"]) <= 1e-9 * max(1.0, abs(r["diff"]))
     return "= mean" if same else number(r.iqm_diff)
@@ -45,8 +73,9 @@ def claims_markdown(out: dict[str, object]) -> str:
              "its OLS slope over T, per second; or a training-curve statistic); A − B is the difference of the means "
              "over seeds; P(A better) counts seed pairs in the paper's direction (ties ½); the IQM column shows the "
              "interquartile-mean difference where it differs from the mean's."]
-    head = ["claim", "paper says", "A", "B", "metric", "seeds A/B", "A − B", "95 % CI", "P(A better)", "IQM A − B",
-            "verdict"]
+    parts.append(calibration_markdown(out.get("calibration")))
+    head = ["claim", "paper says", "A", "B", "metric", "seeds A/B", "A − B", "95 % CI (Welch)", "p", "perm. p",
+            "seeds for 80 %", "bootstrap CI", "P(A better)", "IQM A − B", "verdict", "bootstrap rule"]
     for group, title in (("paper", "### Claims of Sec. V"), ("reference", "### Learned systems vs the co-phased "
                                                                          "straight reference")):
         sub = claims[claims.group == group]
@@ -54,14 +83,21 @@ def claims_markdown(out: dict[str, object]) -> str:
             continue
         rows = [[r.claim_id, f"{r.statement} ({r.figure})", r.system_a, r.system_b,
                  f"{r.metric}, {r.duration} (A {r.paper_direction} B)", f"{r.seeds_a}/{r.seeds_b}", number(r["diff"]),
-                 interval(r.ci_lo, r.ci_hi), f"{r.p_improve:.2f}", _iqm_note(r), f"**{r.verdict}**"]
+                 interval(r.ci_lo, r.ci_hi), _p(r.p_value), _p(r.p_perm), _seeds(r.seeds_needed),
+                 interval(r.boot_lo, r.boot_hi), f"{r.p_improve:.2f}", _iqm_note(r), f"**{r.verdict}**",
+                 r.verdict_bootstrap if r.verdict_bootstrap != r.verdict else "same"]
                 for _, r in sub.iterrows()]
         if group == "reference":  # one statement for all: drop the column
             rows = [r[:1] + r[2:] for r in rows]
         counts = sub.verdict.value_counts().to_dict()
+        moved = sub[sub.verdict != sub.verdict_bootstrap]
         cols = head if group == "paper" else head[:1] + head[2:]
         parts.append(f"{title}\n\n" + table(cols, rows) + "\n\nCounts: " +
-                     ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+                     ", ".join(f"{k} {v}" for k, v in sorted(counts.items())) +
+                     f". Verdicts that differ from the bootstrap rule's: {len(moved)} of {len(sub)}" +
+                     (" (" + ", ".join(f"{a} → {b}: {n}" for (a, b), n in
+                                       moved.groupby(["verdict_bootstrap", "verdict"]).size().sort_index().items()) + ")"
+                      if len(moved) else "") + ".")
     skipped = out.get("skipped") or []
     if skipped:
         missing = sorted({s for _, why in skipped if why.startswith("no data for ")
@@ -165,15 +201,15 @@ def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = 
     ris_proximity.csv and claims.md; with ``report``, also rewrite that report's generated section
     (:func:`splice_report`) from the same tables."""
     from risjam.storage.atomic import atomic_write_text
-    from risjam.storage.schema import (CLAIMS, CONVERGENCE, FINDINGS_TABLES, FINDINGS_VALIDITY, GOAL_REACH,
-                                       OPTIMALITY_GAP, RIS_PROXIMITY, VALIDITY_CLAIMS, write_table)
+    from risjam.storage.schema import (CALIBRATION, CLAIMS, CONVERGENCE, FINDINGS_TABLES, FINDINGS_VALIDITY,
+                                       GOAL_REACH, OPTIMALITY_GAP, RIS_PROXIMITY, VALIDITY_CLAIMS, write_table)
 
     results = Path(results)
     out_dir = Path(out_dir) if out_dir is not None else results
     tables = all_tables(results, n_boot)
     findings = fd.compute(results, n_boot)
     schemas = {"claims": CLAIMS, "goal_reach": GOAL_REACH, "optimality_gap": OPTIMALITY_GAP,
-               "convergence": CONVERGENCE, **{name: FINDINGS_TABLES[name] for name in findings},
+               "convergence": CONVERGENCE, "calibration": CALIBRATION, **{name: FINDINGS_TABLES[name] for name in findings},
                "findings_validity": FINDINGS_VALIDITY, "validity_claims": VALIDITY_CLAIMS,
                "ris_proximity": RIS_PROXIMITY}
     paths = {}

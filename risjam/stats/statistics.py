@@ -12,6 +12,7 @@ rationale of each choice (why the seed is the unit, why not rliable, the coverag
 
 from __future__ import annotations
 
+import math
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -278,3 +279,134 @@ def difference(a: Term, b: Term | None, key: str) -> tuple[float, float, float]:
     """A - B (or A alone) with its two-stage CI: ``contrast_stats``."""
     st = contrast_stats([a], [b] if b is not None else [], +1, key)
     return st["diff"], st["ci_lo"], st["ci_hi"]
+
+
+# ------------------------------------------------------------------------------------------------ the verdict rule
+#: power the ``seeds_needed`` column asks for (two-sided test at 1 - CI_LEVEL)
+POWER_TARGET = 0.8
+#: exact permutation distributions are enumerated up to this many relabellings, sampled (fixed seed) beyond
+MAX_PERMUTATIONS = 200_000
+
+
+def _signed(side_a: Sequence[Term], side_b: Sequence[Term]) -> list[Term]:
+    return [*side_a, *[Term(t.system, -t.weight, t.point, t.replicates, t.learned) for t in side_b]]
+
+
+def welch_contrast(terms: Sequence[Term], level: float = CI_LEVEL) -> dict[str, float]:
+    """Welch's t on per-seed means for the linear contrast C = sum_k w_k mean_seeds(score_k) of ``terms``.
+
+    Learned terms are independent samples of their seeds: Var(C) = sum_k w_k^2 s_k^2 / n_k, with the
+    Welch-Satterthwaite degrees of freedom df = Var(C)^2 / sum_k (w_k^2 s_k^2 / n_k)^2 / (n_k - 1).  A non-learned
+    term (a reference flight, a planner) has no training randomness and enters as a constant, so a learned system
+    against one is a one-sample t, as is a slope against 0.  A learned term with one seed has an unknown spread: the
+    CI is (-inf, inf).  With no learned term there is no seed stage: NaN (the caller falls back on the episode
+    bootstrap).  Returns ``t_lo``, ``t_hi``, ``p_value`` (two-sided), ``df``, ``se``.
+    """
+    nan = float("nan")
+    learned = [t for t in terms if t.learned]
+    if not learned:
+        return {"t_lo": nan, "t_hi": nan, "p_value": nan, "df": nan, "se": nan}
+    if any(t.point.size < 2 for t in learned):
+        return {"t_lo": -np.inf, "t_hi": np.inf, "p_value": nan, "df": nan, "se": np.inf}
+    from scipy import stats as sps
+
+    diff = float(sum(t.weight * np.mean(t.point) for t in terms))
+    a = np.array([t.weight ** 2 * np.var(t.point, ddof=1) / t.point.size for t in learned])
+    n = np.array([t.point.size for t in learned], float)
+    var = float(a.sum())
+    if var <= 0.0:  # every seed scored the same: no spread to test against
+        return {"t_lo": diff, "t_hi": diff, "p_value": 0.0 if diff != 0 else 1.0, "df": np.inf, "se": 0.0}
+    df = var ** 2 / float(np.sum(a ** 2 / (n - 1)))
+    se = math.sqrt(var)
+    q = float(sps.t.ppf(1.0 - tail_probability(level), df))
+    p = float(2.0 * sps.t.sf(abs(diff) / se, df))
+    return {"t_lo": diff - q * se, "t_hi": diff + q * se, "p_value": p, "df": df, "se": se}
+
+
+def permutation_p(terms: Sequence[Term]) -> float:
+    """Exact two-sided permutation p of the contrast over seeds, as a dominance check beside Welch's t.
+
+    * One learned term (a slope, or a system against non-learned constants): the sign-flip test of the per-seed
+      contrasts d_i = w x_i + c (2^n flips; with 5 seeds the smallest possible p is 2/32 = 0.0625).
+    * Two learned terms of opposite weights and no constant (A - B): the two-sample test of the mean difference over
+      all C(n_a + n_b, n_a) splits of the pooled seeds (5 vs 5: smallest p 2/252 = 0.008).
+    * Anything else (a contrast of four systems): NaN, no exchangeability holds under its null.
+    Beyond :data:`MAX_PERMUTATIONS` relabellings, that many are sampled with a fixed seed.
+    """
+    from itertools import combinations
+
+    learned = [t for t in terms if t.learned]
+    const = float(sum(t.weight * np.mean(t.point) for t in terms if not t.learned))
+    rng = np.random.default_rng(BOOT_SEED)
+    if len(learned) == 1 and learned[0].point.size >= 2:
+        d = learned[0].weight * np.asarray(learned[0].point, float) + const
+        n = d.size
+        if 2 ** n <= MAX_PERMUTATIONS:
+            signs = 1.0 - 2.0 * ((np.arange(2 ** n)[:, None] >> np.arange(n)) & 1)
+        else:
+            signs = rng.choice([-1.0, 1.0], size=(MAX_PERMUTATIONS, n))
+        stat = np.abs(signs @ d) / n
+        obs = abs(d.mean())
+    elif (len(learned) == 2 and not any(not t.learned for t in terms) and learned[0].weight == -learned[1].weight
+          and min(t.point.size for t in learned) >= 1 and sum(t.point.size for t in learned) >= 3):
+        x, y = (learned[0].weight * np.asarray(t.point, float) for t in learned)  # w x_A and w y_B: C = mean - mean
+        pooled, na = np.concatenate([x, y]), x.size
+        total = pooled.size
+        if math.comb(total, na) <= MAX_PERMUTATIONS:
+            idx = np.array(list(combinations(range(total), na)))
+            mask = np.zeros((idx.shape[0], total), bool)
+            mask[np.arange(idx.shape[0])[:, None], idx] = True
+        else:
+            mask = np.argsort(rng.random((MAX_PERMUTATIONS, total)), axis=1) < na
+        sum_a = mask @ pooled
+        stat = np.abs(sum_a / na - (pooled.sum() - sum_a) / (total - na))
+        obs = abs(x.mean() - y.mean())
+    else:
+        return float("nan")
+    return float(np.mean(stat >= obs - 1e-12 * max(1.0, obs)))
+
+
+def seeds_needed(terms: Sequence[Term], effect: float, power: float = POWER_TARGET, level: float = CI_LEVEL,
+                 max_seeds: int = 10_000) -> float:
+    """Seeds per learned system for which Welch's two-sided test at 1 - ``level`` has ``power`` at ``effect``.
+
+    Every learned term gets n seeds with its observed seed SD s_k: Var(C) = sum_k w_k^2 s_k^2 / n, df by
+    Welch-Satterthwaite; power = P(|T| > t_crit) under the noncentral t with noncentrality |effect| / sqrt(Var(C)).
+    NaN without a learned term of two or more seeds or with a zero effect; inf beyond ``max_seeds``.
+    """
+    learned = [t for t in terms if t.learned]
+    if not learned or any(t.point.size < 2 for t in learned) or effect == 0 or not np.isfinite(effect):
+        return float("nan")
+    from scipy import stats as sps
+
+    b = np.array([t.weight ** 2 * np.var(t.point, ddof=1) for t in learned])
+    if b.sum() <= 0:
+        return 2.0
+    n = np.arange(2, max_seeds + 1, dtype=float)
+    df = (n - 1) * b.sum() ** 2 / np.sum(b ** 2)
+    ncp = abs(effect) / np.sqrt(b.sum() / n)
+    crit = sps.t.ppf(1.0 - tail_probability(level), df)
+    pw = sps.nct.sf(crit, df, ncp) + sps.nct.cdf(-crit, df, ncp)
+    ok = np.nonzero(pw >= power)[0]
+    return float(n[ok[0]]) if ok.size else float("inf")
+
+
+def decide(side_a: Sequence[Term], side_b: Sequence[Term], direction: int, key: str,
+           words: tuple[str, str, str] = ("Reproduced", "Contradicted", "Inconclusive"),
+           n_boot: int | None = None) -> dict[str, float | str]:
+    """The verdict of one contrast by the calibrated rule, with everything a reader needs to trace it.
+
+    The rule: Welch's 95 % CI on per-seed means (:func:`welch_contrast`) decides (:func:`verdict`); when no side is
+    learned (scripted policies, planners) the episode bootstrap's CI decides, since only episodes vary.  Beside it:
+    the exact permutation p over seeds (:func:`permutation_p`), the two-stage bootstrap CI as a description
+    (``boot_lo``, ``boot_hi``), the verdict the bootstrap rule gave (``verdict_bootstrap``), and the seeds per system
+    needed for 80 % power at the observed effect (:func:`seeds_needed`).  Measured error rates: ``stats.calibration``.
+    """
+    st = contrast_stats(side_a, side_b, direction, key, n_boot)
+    terms = _signed(side_a, side_b)
+    w = welch_contrast(terms)
+    boot_lo, boot_hi = st.pop("ci_lo"), st.pop("ci_hi")
+    lo, hi = (w["t_lo"], w["t_hi"]) if not math.isnan(w["t_lo"]) else (boot_lo, boot_hi)
+    return {**st, "ci_lo": lo, "ci_hi": hi, "p_value": w["p_value"], "df": w["df"], "p_perm": permutation_p(terms),
+            "boot_lo": boot_lo, "boot_hi": boot_hi, "seeds_needed": seeds_needed(terms, st["diff"]),
+            "verdict": verdict(lo, hi, direction, words), "verdict_bootstrap": verdict(boot_lo, boot_hi, direction, words)}

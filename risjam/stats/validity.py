@@ -143,16 +143,18 @@ def validity_claims(validity: pd.DataFrame, claims: pd.DataFrame, conv: pd.DataF
     rows = []
     for _, c in claims.iterrows():
         row = {k: c[k] for k in ("claim_id", "group", "statement", "metric", "duration", "system_a", "system_b",
-                                 "paper_direction", "verdict", "diff", "ci_lo", "ci_hi")}
+                                 "paper_direction", "verdict", "diff", "ci_lo", "ci_hi", "p_value",
+                                 "verdict_bootstrap")}
         nan = float("nan")
         b = bounded.loc[c.claim_id] if (c["duration"] != "training" and c.claim_id in bounded.index) else None
         if b is None or b["duration"] != c["duration"]:
             row.update(bounded_verdict=NOT_RETESTED, bounded_diff=nan, bounded_ci_lo=nan, bounded_ci_hi=nan,
-                       flipped=False, cause="")
+                       bounded_p_value=nan, bounded_verdict_bootstrap=NOT_RETESTED, flipped=False, cause="")
         else:
             flipped = b["verdict"] != c["verdict"]
             row.update(bounded_verdict=b["verdict"], bounded_diff=float(b["diff"]), bounded_ci_lo=float(b["ci_lo"]),
-                       bounded_ci_hi=float(b["ci_hi"]), flipped=bool(flipped),
+                       bounded_ci_hi=float(b["ci_hi"]), bounded_p_value=float(b["p_value"]),
+                       bounded_verdict_bootstrap=b["verdict_bootstrap"], flipped=bool(flipped),
                        cause=_cause(by_id[c.claim_id], scores, conv, c["verdict"]) if flipped else "")
         rows.append(row)
     return pd.DataFrame(rows, columns=list(VALIDITY_CLAIMS.columns))

@@ -407,6 +407,22 @@ BEYOND_VALIDITY = Table(
 BEYOND_TABLES = {t.name: t for t in (BEYOND_CSI, BEYOND_PHASE_BITS, BEYOND_JAMMER_MOTION, BEYOND_RIS_SIZE,
                                      BEYOND_VALIDITY)}
 
+#: the columns of a verdict by the calibrated rule (risjam.stats.statistics.decide), shared by claims and compare
+VERDICT_COLUMNS = {
+    "ci_lo": "float64",  # 95 % Welch t CI of diff over per-seed means (decides); -inf/inf if a learned side has one
+    # seed; with no learned side, the episode bootstrap's CI
+    "ci_hi": "float64",
+    "p_value": "float64",  # Welch's two-sided p (NaN without two learned seeds on every learned side)
+    "df": "float64",  # Welch-Satterthwaite degrees of freedom
+    "p_perm": "float64",  # exact permutation p over seeds (sign flips or two-sample splits; NaN for 4-system contrasts)
+    "seeds_needed": "float64",  # seeds per system for 80 % power at the observed effect (Welch); inf: >10000
+    "boot_lo": "float64",  # 95 % two-stage bootstrap CI (seeds, then paired episodes): a description, not the rule
+    "boot_hi": "float64",
+}
+#: NaN where undefined: p and df without two learned seeds on every learned side, p_perm for a 4-system contrast,
+#: seeds_needed at a zero effect
+VERDICT_NAN = ("p_value", "df", "p_perm", "seeds_needed")
+
 # --- verdict tables of risjam.stats.report (claims.csv, goal_reach.csv, convergence.csv) ---
 CLAIMS = Table(
     "claims",
@@ -425,16 +441,42 @@ CLAIMS = Table(
         "mean_a": "float64",  # side A: weighted sum of the systems' means over seeds of their per-seed scores
         "mean_b": "float64",
         "diff": "float64",  # mean_a - mean_b
-        "ci_lo": "float64",  # 95 % two-stage bootstrap CI of diff; -inf/inf if a learned system has one seed
-        "ci_hi": "float64",
+        **VERDICT_COLUMNS,
         "iqm_a": "float64",  # the same with interquartile means over seeds
         "iqm_b": "float64",
         "iqm_diff": "float64",
         "p_improve": "float64",  # P(a seed of A beats a seed of B in the paper's direction), ties 1/2
-        "verdict": "string",  # Reproduced | Contradicted | Inconclusive (reference: Better | Worse | Inconclusive)
+        "verdict": "string",  # Reproduced | Contradicted | Inconclusive (reference: Better | Worse | Inconclusive):
+        # the calibrated rule, Welch's CI (ci_lo, ci_hi) excludes 0
+        "verdict_bootstrap": "string",  # the same words from the earlier rule, the bootstrap CI (boot_lo, boot_hi)
     },
     ("claim_id",),
-    "One row per pairwise claim: difference over training seeds, bootstrap CI, P(improvement), verdict.",
+    "One row per pairwise claim: difference over training seeds, Welch CI and p, permutation p, power, bootstrap CI, "
+    "P(improvement), verdict (and the bootstrap rule's).",
+    optional=VERDICT_NAN,
+)
+
+CALIBRATION = Table(
+    "calibration",
+    {
+        "null": "string",  # the system and metric the null is fitted to, e.g. "baseline2 N=20 mean_rate"
+        "kind": "string",  # two-sample | collapsed (a mixture with collapsed seeds) | one-sample (vs a constant)
+        "seeds": "int64",  # seeds per system in the simulated comparison
+        "rule": "string",  # welch (the calibrated rule that decides) | bootstrap (the earlier two-stage bootstrap)
+        "trials": "int64",  # A/A trials
+        "false_positive_rate": "float64",  # fraction of trials whose 95 % interval excludes 0 (nominal 0.05)
+        "mc_se": "float64",  # its Monte-Carlo standard error
+        "fit_mean": "float64",  # the fitted parameters (risjam.stats.calibration.Null)
+        "fit_sd_seed": "float64",
+        "fit_sd_shared": "float64",
+        "fit_sd_noise": "float64",
+        "fit_episodes": "int64",
+        "fit_collapse_p": "float64",
+        "fit_collapse_mean": "float64",
+        "fit_collapse_sd": "float64",
+    },
+    ("null", "seeds", "rule"),
+    "The verdict rule's false-positive rate on A/A nulls fitted to the test episodes (risjam.stats.calibration).",
 )
 
 GOAL_REACH = Table(
@@ -608,13 +650,14 @@ COMPARE = Table(
         "mean_a": "float64",  # mean over seeds of the per-seed mean test metric, nominal jammer
         "mean_b": "float64",
         "diff": "float64",  # mean_a - mean_b
-        "ci_lo": "float64",  # 95 % two-stage bootstrap CI of diff (stats.statistics); -inf/inf if a learned side has 1 seed
-        "ci_hi": "float64",
+        **VERDICT_COLUMNS,
         "p_better": "float64",  # P(a seed of A beats a seed of B in the metric's better direction), ties 1/2
-        "verdict": "string",  # Better | Worse | Inconclusive: the REPORT's rule (CI excludes 0) in that direction
+        "verdict": "string",  # Better | Worse | Inconclusive: the REPORT's rule (Welch CI excludes 0) in that direction
+        "verdict_bootstrap": "string",  # the earlier rule's words (bootstrap CI boot_lo, boot_hi excludes 0)
     },
     ("system_a", "run", "system_b", "metric", "duration_s"),
     "One row per (compared system, committed system, metric, T): A - B, its CI, P(A better), verdict.",
+    optional=VERDICT_NAN,
 )
 
 FINDINGS_VALIDITY = Table(
@@ -657,22 +700,26 @@ VALIDITY_CLAIMS = Table(
         "system_a": "string",
         "system_b": "string",
         "paper_direction": "string",
-        "verdict": "string",  # under the paper's model (claims.csv)
+        "verdict": "string",  # under the paper's model (claims.csv), by the calibrated rule (Welch CI)
         "diff": "float64",
         "ci_lo": "float64",
         "ci_hi": "float64",
+        "p_value": "float64",  # Welch's p (claims.csv)
+        "verdict_bootstrap": "string",  # the earlier bootstrap rule's verdict (claims.csv)
         "bounded_verdict": "string",  # the same claim on the test episodes under all bounds; "Not re-tested" for a
         # training-curve claim (the systems were not re-trained)
         "bounded_diff": "float64",
         "bounded_ci_lo": "float64",
         "bounded_ci_hi": "float64",
+        "bounded_p_value": "float64",
+        "bounded_verdict_bootstrap": "string",  # the earlier rule under all bounds ("Not re-tested" as above)
         "flipped": "bool",  # bounded_verdict differs from verdict
         "cause": "string",  # for a flip: the seeds whose removal from the bounded test restores the paper-model verdict
         # ("system seed k; ..."), or "no single seed"
     },
     ("claim_id",),
     "Each claim's verdict under the paper's model and under the bounded model (all bounds), with the seed behind a flip.",
-    optional=("bounded_diff", "bounded_ci_lo", "bounded_ci_hi"),  # NaN: not re-tested
+    optional=("bounded_diff", "bounded_ci_lo", "bounded_ci_hi", "p_value", "bounded_p_value"),  # NaN: not re-tested
 )
 
 # --- where each system earns its rate (risjam.stats.findings.ris_proximity): distance to the RIS point q_R ---
