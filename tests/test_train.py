@@ -229,7 +229,7 @@ class _NaNSim:
 
 def test_nan_guard_names_episode_and_keeps_checkpoint(tmp_path, monkeypatch):
     real = tr.make_sim
-    monkeypatch.setattr(tr, "make_sim", lambda algo, sc, clock=False: _NaNSim(real(algo, sc, clock), 3))
+    monkeypatch.setattr(tr, "make_sim", lambda algo, sc, **kw: _NaNSim(real(algo, sc, **kw), 3))
     with pytest.raises(RisjamError, match=r"episode 3 \(seed 1\)"):
         _train(tmp_path, profile=_prof(warmup_steps=0))
     run = tmp_path / "td3-N4"

@@ -3,7 +3,7 @@
 One slot of :meth:`BatchSim.step`: apply the acceleration under (1a)-(1f) and the altitude floor -> draw the slot's
 fading at the new position -> set the RIS phases (the action's θ = π a, or Baseline 2's solver under perfect CSI),
 quantised to ``phase_bits`` -> SINR (eq.snrsnr), rate (eq.everate) and reward r_t = R_U^t + ζ (d_F^{t-1} - d_F^t)
-(eq-reward).
+(eq-reward), or the learner's variant of it (:class:`RewardOptions`, computed by :func:`slot_reward` only).
 
 Randomness: every fading link of episode i has its own stream ``default_rng((*keys[i], STREAM_TAG, link))``
 (B-U, J-U, B-R, J-R; the start jitter has link 0), consumed in fixed-size chunks.  So a link's draws depend only on
@@ -18,6 +18,7 @@ fixed-jammer results are unchanged bit for bit).  Link ``"csi"`` is reserved for
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -49,6 +50,68 @@ def cscg(gens: Sequence[np.random.Generator], shape: tuple[int, ...]) -> np.ndar
         g.standard_normal(out=draws[i])
     draws *= np.sqrt(0.5)
     return draws.view(np.complex128)[..., 0]
+
+SHAPINGS = ("paper", "potential")
+
+
+@dataclass(frozen=True)
+class RewardOptions:
+    """The learner's options of eq-reward (none in the paper; the defaults are the paper's reward).
+
+    Why: (P1) maximises the undiscounted sum rate with q_F reached at T (1b), but the learners maximise the
+    discounted return of eq-reward, whose shaping sums to
+    ζ d_0 - ζ (1 - γ) Σ_{t=1}^{T_w-1} γ^{t-1} d_t - ζ γ^{T_w-1} d_{T_w}: a hidden per-slot penalty ζ (1 - γ) d_t
+    (0.3 d_t at ζ = 30, γ = 0.99) that rewards early progress and punishes any detour for rate.
+
+    * ``shaping``: ``"paper"``, r_t = R_U^t + ζ (d_{t-1} - d_t) (eq-reward); ``"potential"``,
+      r_t = R_U^t + ζ (d_{t-1} - γ d_t) = R_U^t + γ Φ(q_t) - Φ(q_{t-1}) with Φ = -ζ d, the potential-based shaping of
+      Ng, Harada & Russell (ICML 1999), which leaves the optimal policy unchanged.  Its discounted sum telescopes to
+      ζ d_0 - γ^{T_w} ζ d_{T_w}: a constant and a pull toward q_F at the end of the mission (Φ there is not 0), no
+      per-slot penalty; with γ = 1 it is the paper's shaping.
+    * ``gamma``: γ of the potential; it must be the discount of the learner that trains on the reward (the learner
+      passes its own; a Gymnasium user passes theirs).  Unused by ``"paper"``.
+    * ``terminal_penalty`` w >= 0: the reward of the last slot t = T_w gains -w d_{T_w}, so that (1b), q_F reached at
+      T, is part of the return (a soft form of the constraint).  0: none.
+    """
+
+    shaping: str = "paper"
+    gamma: float = 0.99
+    terminal_penalty: float = 0.0
+
+    def __post_init__(self) -> None:
+        for key in ("gamma", "terminal_penalty"):
+            try:
+                object.__setattr__(self, key, float(getattr(self, key)))
+            except (TypeError, ValueError):
+                raise RisjamError(f"{key} must be a number, got {getattr(self, key)!r}") from None
+        if self.shaping not in SHAPINGS:
+            raise RisjamError(f"shaping must be one of {', '.join(SHAPINGS)}, got {self.shaping!r}")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise RisjamError(f"gamma must lie in [0, 1], got {self.gamma}")
+        if not math.isfinite(self.terminal_penalty) or self.terminal_penalty < 0:
+            raise RisjamError(f"terminal_penalty must be a number >= 0, got {self.terminal_penalty}")
+
+
+#: the paper's reward, eq-reward
+PAPER_REWARD = RewardOptions()
+
+
+def slot_reward(rate: np.ndarray, d_prev: np.ndarray, d: np.ndarray, zeta: float,
+                options: RewardOptions = PAPER_REWARD, last: bool | np.ndarray = False) -> np.ndarray:
+    """r_t of eq-reward, or its variant under ``options``: the one place the reward is computed.
+
+    rate R_U^t, d_prev = ||q_{t-1} - q_F||, d = ||q_t - q_F||: arrays of one shape; ``last``: slot t is the last,
+    T_w (a bool, or a bool array of that shape).  The paper's reward is evaluated as ``rate + ζ (d_prev - d)`` with no
+    other operation, so its numbers are unchanged bit for bit.
+    """
+    if options.shaping == "paper":
+        r = rate + zeta * (d_prev - d)
+    else:  # "potential": ζ (d_{t-1} - γ d_t)
+        r = rate + zeta * (d_prev - options.gamma * d)
+    if options.terminal_penalty:
+        r = np.where(last, r - options.terminal_penalty * d, r)
+    return r
+
 
 PhaseSolver = Callable[[dict, np.ndarray], np.ndarray]  # (channels, theta_prev (B, N)) -> theta (B, N)
 # Optional solver methods, called by reset in this order: bind(sim, keys) (a solver that reads the slot's geometry,
@@ -94,11 +157,14 @@ def wrap_phase(theta: np.ndarray) -> np.ndarray:
 class BatchSim:
     """Vectorised simulator of B episodes; see the module docstring for the order of events in a slot."""
 
-    def __init__(self, scenario: Scenario, phase_solver: PhaseSolver | None = None, clock: bool = False):
+    def __init__(self, scenario: Scenario, phase_solver: PhaseSolver | None = None, clock: bool = False,
+                 reward: RewardOptions | None = None):
         """``clock``: observations carry the remaining mission time (T - t)/T as an 8th entry (1 at reset, 0 after the
-        last slot; the learner's ``clock`` option, not in the paper)."""
+        last slot; the learner's ``clock`` option, not in the paper).  ``reward``: the learner's reward options
+        (:class:`RewardOptions`; None: the paper's eq-reward)."""
         self.sc = scenario
         self.clock = bool(clock)
+        self.reward_options = PAPER_REWARD if reward is None else reward
         lowest = scenario.q_start - [0.0, 0.0, scenario.start_jitter_m]
         if not mobility.safe(lowest[None, :], scenario.v_start[None, :], scenario)[0]:
             raise RisjamError("scenario key 'q_start': too low to level out above z_min_m from the initial descent")
@@ -201,8 +267,9 @@ class BatchSim:
         r = ch.rate(gamma)
         d = np.linalg.norm(self.q - sc.q_goal, axis=-1)
         self.last_channels, self.last_sinr = channels, gamma
+        reward = slot_reward(r, d_prev, d, sc.zeta, self.reward_options, last=self.t >= sc.n_steps)  # eq-reward
         return StepResult(
-            obs=observation(self.q, self.v, gamma, sc, self._remaining()), reward=r + sc.zeta * (d_prev - d), rate=r, sinr=gamma,
+            obs=observation(self.q, self.v, gamma, sc, self._remaining()), reward=reward, rate=r, sinr=gamma,
             distance=d, position=self.q.copy(), velocity=self.v.copy(), acceleration=acc, theta=theta,
             channels=channels, done=self.t >= sc.n_steps, jammer_position=self.jammer_position,
         )

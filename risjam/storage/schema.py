@@ -722,3 +722,26 @@ STANDOFF = Table(
     "Per Baseline 3 plan (sweep or committed), RIS stand-off, T and learned system: the plan's rate and where it "
     "earns it, and the system's rate as a fraction of the plan's.",
 )
+
+# --- the learners' own objective on every committed flight (risjam.stats.returns; results/returns.csv) ---
+RETURNS = Table(
+    "returns",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",  # training seed of the policy (0 for a plan or a reference flight)
+        "duration_s": "float64",  # mission duration T of the test
+        "reward": "string",  # paper (eq-reward) | aligned (potential shaping + terminal penalty, risjam.stats.returns)
+        "shaping": "string",  # paper: zeta (d_{t-1} - d_t) | potential: zeta (d_{t-1} - gamma d_t)
+        "terminal_penalty": "float64",  # w: the last slot's reward gains -w d_{T_w}
+        "gamma": "float64",  # discount of the return (1 = undiscounted) and the gamma of the potential shaping
+        "zeta": "float64",  # the run's distance weight (scenario key zeta)
+        "episodes": "int64",  # trajectory episodes behind the row (nominal jammer)
+        "episode_return": "float64",  # mean over them of sum_{t=1}^{T_w} gamma^{t-1} r_t, from q_0
+        "rate_return": "float64",  # the rate's part of it: mean of sum_t gamma^{t-1} R_U^t
+        "mean_rate": "float64",  # mean over them of (1/T_w) sum_t R_U^t, bit/s/Hz
+        "final_distance": "float64",  # mean over them of ||q_{T_w} - q_F||, m
+    },
+    ("algo", "n_elements", "seed", "duration_s", "reward", "gamma"),
+    "Per system, seed, T and reward: the return from q_0 of the committed test trajectories (the learners' objective).",
+)

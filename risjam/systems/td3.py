@@ -22,6 +22,7 @@ from typing import Any, Mapping, Sequence
 
 import torch
 
+from risjam.sim.batch import RewardOptions
 from risjam.systems.replay import StackedReplay
 from risjam.errors import RisjamError, did_you_mean
 
@@ -57,6 +58,14 @@ class TD3Config:
       added to the actor loss, against tanh saturation (a saturated actor has zero gradient and stays saturated).
       The form is rlkit's DDPG/TD3 ``policy_pre_activation_weight`` (``(pre_tanh_value**2).sum(dim=1).mean()``);
       its gradient 2 lambda x_i / B joins dL/dx of the hand-written actor backward.
+    * ``shaping`` (``"paper"`` | ``"potential"``): the distance term of eq-reward.  ``"potential"`` is
+      zeta (d_{t-1} - gamma d_t) with this config's ``gamma``, potential-based shaping (Ng, Harada & Russell, ICML
+      1999): it drops the hidden per-slot penalty zeta (1 - gamma) d_t of the paper's shaping and leaves the optimal
+      policy unchanged (:class:`risjam.sim.batch.RewardOptions`).  A learner option, not a scenario key, because its
+      gamma is the learner's discount (``--hp gamma=0.997`` moves both) and the test protocol does not read rewards.
+    * ``terminal_penalty`` w (needs ``terminal``): the reward of the last slot gains -w d_{T_w}, so that (1b), q_F
+      reached at T, is part of the return.  Only a terminal last slot with the clock in the state can carry it: a
+      learner that cannot tell the last slot from the others would see it as noise on any slot.
     """
 
     gamma: float = 0.99
@@ -80,6 +89,8 @@ class TD3Config:
     terminal: bool = False
     reward_scale: float = 1.0
     pre_activation_weight: float = 0.0
+    shaping: str = "paper"  # "paper" | "potential"
+    terminal_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         if self.terminal and not self.clock:
@@ -95,6 +106,18 @@ class TD3Config:
             raise RisjamError("hyperparameters n_critics, policy_delay, batch_size, buffer_size must be >= 1")
         if not 0.0 < self.tau <= 1.0 or not 0.0 <= self.gamma <= 1.0:
             raise RisjamError(f"hyperparameters need 0 < tau <= 1 and 0 <= gamma <= 1 (tau={self.tau}, gamma={self.gamma})")
+        try:
+            self.reward_options  # shaping, gamma and terminal_penalty, checked where the reward is computed
+        except RisjamError as exc:
+            raise RisjamError(f"hyperparameter {exc}") from None
+        if self.terminal_penalty and not self.terminal:
+            raise RisjamError("hyperparameter terminal_penalty needs terminal=true and clock=true: the penalty is paid "
+                              "at the last slot, which the learner tells apart only as a terminal state with the clock")
+
+    @property
+    def reward_options(self) -> RewardOptions:
+        """The reward the learner trains on (the simulator computes it): shaping and terminal penalty, with its gamma."""
+        return RewardOptions(self.shaping, self.gamma, self.terminal_penalty)
 
     @property
     def exploration_std(self) -> float:
@@ -133,7 +156,8 @@ class TD3Config:
 
 
 #: the learner options beyond the paper and their (paper) defaults; see :class:`TD3Config`
-LEARNER_OPTIONS: dict[str, Any] = {"clock": False, "terminal": False, "reward_scale": 1.0, "pre_activation_weight": 0.0}
+LEARNER_OPTIONS: dict[str, Any] = {"clock": False, "terminal": False, "reward_scale": 1.0, "pre_activation_weight": 0.0,
+                                   "shaping": "paper", "terminal_penalty": 0.0}
 
 
 @dataclass(frozen=True)

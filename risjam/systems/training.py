@@ -6,7 +6,8 @@ makes one gradient update per env step per member, exactly as single-seed TD3 do
 ``profile.warmup_steps`` steps of every seed take uniform-random actions and make no updates (not in the paper; SB3's
 ``learning_starts``).  Rewards and observations are used as the simulator gives them (no scaling) unless a learner
 option of :class:`~risjam.systems.td3.TD3Config` asks otherwise (``clock``: the sim appends the remaining time;
-``terminal``: the last slot's transition is stored as terminal; ``reward_scale``).
+``terminal``: the last slot's transition is stored as terminal; ``reward_scale``; ``shaping`` and
+``terminal_penalty``: the sim computes that reward, with the learner's ``gamma``).
 
 Collapse diagnostics per (seed, episode) in train.csv: ``saturation``, the fraction of the slots' action components
 with |mu(s)| >= :data:`SATURATION_LEVEL` (the noise-free actor output, evaluated in warm-up too);
@@ -64,13 +65,14 @@ def system_scenario(algo: str, scenario):
     return scenario.replace(ris=False) if algo == "baseline1" else scenario
 
 
-def make_sim(algo: str, scenario, clock: bool = False):
+def make_sim(algo: str, scenario, clock: bool = False, reward=None):
     """BatchSim for ``algo``; Baseline 2 (and the other perfect-CSI systems) set the phases by their own solver.
-    ``clock``: observations carry the remaining mission time (the learner's clock option)."""
+    ``clock``: observations carry the remaining mission time (the learner's clock option); ``reward``: the learner's
+    :class:`~risjam.sim.batch.RewardOptions` (None: the paper's eq-reward)."""
     from risjam.systems.registry import phase_solver_for
     from risjam.sim.batch import BatchSim
 
-    return BatchSim(scenario, phase_solver=phase_solver_for(algo, scenario), clock=clock)
+    return BatchSim(scenario, phase_solver=phase_solver_for(algo, scenario), clock=clock, reward=reward)
 
 
 def _after_episode(episode: int) -> None:
@@ -346,7 +348,7 @@ def train(
     ensure_writable_dir(out_dir)
 
     torch.set_num_threads(1)  # small MLPs are overhead-bound: one thread per process is fastest (and deterministic)
-    sim = make_sim(algo, sc, clock=cfg.clock)
+    sim = make_sim(algo, sc, clock=cfg.clock, reward=cfg.reward_options)  # the learner's reward, its gamma
     agent = TD3Ensemble(sim.obs_dim, sim.action_dim, cfg, profile.seeds)
     config = _config_dict(algo, sc, profile, cfg, sim.obs_dim, sim.action_dim)
     config.update({"label": label} if label != system else {})
