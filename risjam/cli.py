@@ -329,20 +329,25 @@ def test_cmd(
     policy: Annotated[Optional[str], typer.Option("--policy", help="Your own policy, module:attr (a callable obs -> "
                                                   "action, an object with act/predict, or module:factory() to call "
                                                   "it); writes a new run directory.")] = None,
-    sb3: Annotated[Optional[Path], typer.Option("--sb3", help="A Stable-Baselines3 model .zip (needs the sb3 extra; "
-                                                "loading it unpickles: only files you trust).")] = None,
+    sb3: Annotated[Optional[Path], typer.Option("--sb3", help="A Stable-Baselines3 model .zip (TD3, DDPG, SAC, PPO, "
+                                                "A2C): its actor is rebuilt from the tensors of policy.pth and the "
+                                                "zip's plain JSON, nothing unpickled.")] = None,
     sb3_algo: Annotated[Optional[str], typer.Option("--sb3-algo", help="Its algorithm, e.g. TD3, SAC (default: read "
-                                                    "from the zip).")] = None,
+                                                    "from the zip; must match it).")] = None,
+    sb3_trust: Annotated[bool, typer.Option("--sb3-trust", help="Load the zip with Stable-Baselines3's own load, "
+                                            "which unpickles it and runs any code it carries (needs the sb3 extra; "
+                                            "only for files you trust).")] = False,
     n: Annotated[int, typer.Option("--N", help="--policy / --sb3: RIS elements N (5 x N/5 URA).")] = 20,
     set_: SetOpt = None,
     label: Annotated[Optional[str], typer.Option("--label", help="--policy / --sb3: its name in the tables and "
-                                                 "legends (default: attr / the zip's name).")] = None,
+                                                 "legends (default: attr, or sb3-<zip stem>; _ becomes -).")] = None,
     learned: Annotated[bool, typer.Option("--learned/--scripted", help="--policy: a trained policy (its seed counts "
                                           "as one training draw) or a scripted one without training randomness.")
                        ] = True,
     replace: Annotated[bool, typer.Option("--replace", help="Replace the run's test (the one with these settings, "
                                           "else RUN/test) atomically; without it an existing test is never "
-                                          "replaced: other settings go beside it into RUN/test-<settings>/.")
+                                          "replaced: other settings go beside it into RUN/test-<settings>/.  With "
+                                          "--policy / --sb3: re-score the policy run at --out in place, atomically.")
                        ] = False,
 ) -> None:
     """The paper's test protocol: 500 noise-free episodes per T, one batched rollout; writes tidy CSV and prints a
@@ -363,9 +368,11 @@ def test_cmd(
     if trajectories < 0:
         raise RisjamError(f"--trajectories {trajectories}: {trajectories} is not a number of episodes (>= 0)")
     if policy is not None or sb3 is not None:
-        _test_own_policy(policy, sb3, sb3_algo, run, n, set_, label, learned, out, durations_s, episodes,
-                         jammers, trajectories)
+        _test_own_policy(policy, sb3, sb3_algo, sb3_trust, run, n, set_, label, learned, out, durations_s,
+                         episodes, jammers, trajectories, replace)
         return
+    if sb3_algo is not None or sb3_trust:
+        raise RisjamError("--sb3-algo / --sb3-trust go with --sb3 MODEL.zip")
     if run is None:
         raise RisjamError("test needs --run DIR (a trained run), --policy module:attr or --sb3 MODEL.zip")
     if out is not None or run.is_dir():  # the default RUN/test only inside an existing run dir
@@ -382,29 +389,42 @@ def test_cmd(
     typer.echo(summary_text(paths[0]))
 
 
-def _test_own_policy(policy: Optional[str], sb3: Optional[Path], sb3_algo: Optional[str], run: Optional[Path], n: int,
-                     set_, label: Optional[str], learned: bool, out: Optional[Path], durations_s: list[float],
-                     episodes: int, jammers: list, trajectories: int) -> None:
-    """``risjam test --policy`` / ``--sb3``: :func:`risjam.protocol.byo.evaluate` into a new run directory."""
-    from risjam.protocol.byo import evaluate as byo_evaluate, import_policy, load_sb3
+def _test_own_policy(policy: Optional[str], sb3: Optional[Path], sb3_algo: Optional[str], sb3_trust: bool,
+                     run: Optional[Path], n: int, set_, label: Optional[str], learned: bool, out: Optional[Path],
+                     durations_s: list[float], episodes: int, jammers: list, trajectories: int,
+                     replace: bool) -> None:
+    """``risjam test --policy`` / ``--sb3``: :func:`risjam.protocol.byo.evaluate` into a new run directory (or, with
+    --replace, re-scored in place)."""
+    from risjam.protocol.byo import check_label, evaluate as byo_evaluate, import_policy, load_sb3
     from risjam.protocol.evaluate import summary_text
 
     if policy is not None and sb3 is not None:
         raise RisjamError("give either --policy or --sb3, not both")
     if run is not None:
-        raise RisjamError("--run tests a trained run; --policy / --sb3 write a new run directory (name it with --out)")
+        raise RisjamError("--run tests a trained run; --policy / --sb3 write a new run directory (name it with --out; "
+                          "--replace re-scores one in place)")
+    if label is not None:
+        check_label(label)  # an empty --label is an error, never the default
+    if (sb3_algo is not None or sb3_trust) and sb3 is None:
+        raise RisjamError("--sb3-algo / --sb3-trust go with --sb3 MODEL.zip, not --policy")
+    warn = functools.partial(_warning)
     if policy is not None:
         agent, source = import_policy(policy), f"--policy {policy}"
         label = label or policy.removesuffix("()").rpartition(":")[2].rpartition(".")[2].replace("_", "-")
     else:
-        agent, source = load_sb3(sb3, sb3_algo), f"--sb3 {sb3.name}"
+        agent, source = load_sb3(sb3, sb3_algo, trust=sb3_trust, warn=warn), f"--sb3 {sb3.name}"
         label = label or f"sb3-{sb3.stem}".replace("_", "-")
     path = byo_evaluate(agent, N=n, label=label, out=out, durations=durations_s, episodes=episodes,
                         sets=_kv(set_, "--set"), jammers=jammers or None, trajectories=trajectories,
-                        learned=learned, source=source)
-    typer.echo(f"wrote {path}")
+                        learned=learned, source=source, replace=replace, warn=warn)
+    typer.echo(f"{'re-scored' if replace else 'wrote'} {path}")
     typer.echo(summary_text(next(iter(sorted(path.glob("test/episodes.csv*"))))))
-    typer.echo(f"next: risjam compare --run {path} --results results   |   risjam plot --run {path}")
+    typer.echo(f"next: risjam compare --run {path} --results results   |   risjam plot --run {path} --run results "
+               f"--out {path}/figures")
+
+
+def _warning(message: str) -> None:
+    typer.echo(f"risjam: warning: {message}", err=True)
 
 
 @app.command("compare")
@@ -435,7 +455,8 @@ def compare_cmd(
 @app.command("plot")
 @user_errors
 def plot_cmd(
-    fig: str = typer.Option("all", "--fig", help="Figure 4..15, comma-separated, or all; sensitivity for a sweep dir."),
+    fig: str = typer.Option("all", "--fig", help="Figures 4..16, comma-separated, or all; sensitivity for a sweep "
+                            "dir."),
     results: Optional[Path] = typer.Option(
         None, "--results", help="A gathered results directory, a run directory or a directory of runs "
         "(default: results, unless --run is given)."),
@@ -444,7 +465,7 @@ def plot_cmd(
     out: Optional[Path] = typer.Option(None, "--out", help="Output directory (default: SOURCE/figures for one "
                                        "source; required for several)."),
 ) -> None:
-    """Render the paper's figures (and Figs 11-15) from tidy CSV alone: of a reproduction, or of your own runs.
+    """Render the paper's figures (and Figs 11-16) from tidy CSV alone: of a reproduction, or of your own runs.
 
     A figure whose inputs are missing (e.g. Fig 4 without train.csv) is skipped with a one-line notice; files whose
     bytes would not change are left alone."""
@@ -490,7 +511,7 @@ def reproduce_all_cmd(
                                               "csi, phase-bits, jammer-motion, ris-size)."),
 ) -> None:
     """Train the six systems of Fig 4 and TD3 N=20 at 1-bit phases, plan Baseline 3, fly the references, test them
-    all, run the beyond-the-paper experiments, plot Figs 4-15; skips completed work (re-run = resume).
+    all, run the beyond-the-paper experiments, plot Figs 4-16; skips completed work (re-run = resume).
 
     A run made with another profile than --profile is an error; an existing test of a run is never replaced (a
     test with other settings goes into its own test-<settings>/ directory)."""

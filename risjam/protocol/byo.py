@@ -67,7 +67,9 @@ def _as_batch_fn(policy: Any, what: str) -> Callable[[np.ndarray], Any]:
 
 class SeedPolicies:
     """A user's policies (one per seed) with the interface the test protocol flies: ``seeds`` and
-    ``act(obs (S, E, obs_dim)) -> (S, E, act_dim)``; every action is checked for its shape and finiteness."""
+    ``act(obs (S, E, obs_dim)) -> (S, E, act_dim)``; every action is checked for its shape and finiteness, a policy
+    that raises is a RisjamError naming its seed, and the entries outside [-1, 1] (which the simulator clips) are
+    counted (:attr:`clipped_fraction`)."""
 
     def __init__(self, policy: Any, act_dim: int):
         if isinstance(policy, Mapping):
@@ -85,12 +87,27 @@ class SeedPolicies:
             items = [(0, policy)]
         self.seeds: tuple[int, ...] = tuple(int(s) for s, _ in items)
         self._fns = [_as_batch_fn(p, f"policy of seed {s}") for s, p in items]
+        self.policies = [p for _, p in items]
         self.act_dim = act_dim
+        self.provenance: dict[str, Any] = {}  # merged into the test's test_config.json by the protocol
+        self._clipped = self._entries = 0
+
+    @property
+    def clipped_fraction(self) -> float:
+        """Fraction of the action entries flown so far that lay outside [-1, 1] (clipped by the simulator)."""
+        return self._clipped / self._entries if self._entries else 0.0
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         out = np.empty(obs.shape[:2] + (self.act_dim,))
         for i, (seed, fn) in enumerate(zip(self.seeds, self._fns)):
-            a = fn(obs[i])
+            try:
+                a = fn(obs[i])
+            except RisjamError:
+                raise
+            except Exception as exc:  # the user's code: one line naming it, not a traceback through the rollout
+                first = (str(exc).strip().splitlines() or [""])[0]
+                raise RisjamError(f"policy of seed {seed} raised {type(exc).__name__}"
+                                  + (f": {first}" if first else "")) from None
             try:
                 a = np.asarray(a, dtype=np.float64)
             except (TypeError, ValueError):
@@ -102,8 +119,57 @@ class SeedPolicies:
                                   "accelerations in [-1, 1]; 3 without a RIS)")
             if not np.isfinite(a).all():
                 raise RisjamError(f"policy of seed {seed} returned a non-finite action")
+            self._clipped += int(np.count_nonzero(np.abs(a) > 1.0))
+            self._entries += a.size
             out[i] = a
         return out
+
+
+# ------------------------------------------------------------------------------------------------------- provenance
+def package_versions() -> dict[str, str]:
+    """Versions of the packages behind a score: risjam, numpy, torch and stable-baselines3 (those installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from risjam.version import __version__
+
+    out = {"risjam": __version__, "numpy": np.__version__}
+    for name in ("torch", "stable-baselines3"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            pass
+    return out
+
+
+def _shown_path(path: Path) -> str:
+    """A file's path relative to the current directory if inside it, else its name (never a machine path)."""
+    try:
+        return Path(os.path.abspath(path)).relative_to(os.getcwd()).as_posix()
+    except ValueError:
+        return path.name
+
+
+def origin(policy: Any) -> dict[str, Any]:
+    """Where one policy object came from: its ``risjam_origin`` (an SB3 zip: file name, sha256, loader), else
+    ``module:qualname`` of its function or class and the sha256 of that module's source file (if it has one)."""
+    import inspect
+
+    from risjam.protocol.sb3 import sha256
+
+    own = getattr(policy, "risjam_origin", None)
+    if isinstance(own, dict):
+        return dict(own)
+    target = policy if inspect.isfunction(policy) or inspect.isclass(policy) else getattr(policy, "__func__", None)
+    target = target if target is not None else type(policy)
+    out: dict[str, Any] = {"kind": "python",
+                           "object": f"{getattr(target, '__module__', '?')}:{getattr(target, '__qualname__', '?')}"}
+    try:
+        src = inspect.getsourcefile(target)
+    except TypeError:
+        src = None
+    if src and Path(src).is_file():
+        out.update(source_file=_shown_path(Path(src)), source_sha256=sha256(src))
+    return out
 
 
 def import_policy(spec: str) -> Any:
@@ -131,35 +197,31 @@ def import_policy(spec: str) -> Any:
     return obj
 
 
-def load_sb3(path: str | os.PathLike, algo: str | None = None) -> Any:
-    """A Stable-Baselines3 model from its ``.zip`` (``algo``: TD3, SAC, DDPG, PPO, A2C; default: read from the zip).
-
-    Loading unpickles parts of the zip (SB3's own format): only load files you trust."""
-    import json
-    import zipfile
+def load_sb3(path: str | os.PathLike, algo: str | None = None, trust: bool = False,
+             warn: Callable[[str], None] | None = None) -> Any:
+    """A Stable-Baselines3 model's policy from its ``.zip`` (``algo``: TD3, DDPG, SAC, PPO, A2C; default: read from
+    the zip), rebuilt from its tensors and plain JSON with nothing unpickled; ``trust=True`` uses SB3's own load
+    (which unpickles: only for files you trust) after a warning.  See :mod:`risjam.protocol.sb3`."""
+    from risjam.protocol import sb3
 
     path = Path(path)
-    if not path.is_file():
-        raise RisjamError(f"--sb3 {path}: no such file")
-    try:
-        import stable_baselines3 as sb3
-    except ImportError:
-        raise RisjamError("--sb3 needs Stable-Baselines3: pip install 'risjam[sb3]'") from None
-    if algo is None:
-        try:
-            with zipfile.ZipFile(path) as zf:
-                module = json.loads(zf.read("data"))["policy_class"]["__module__"]
-            algo = module.split(".")[1]  # stable_baselines3.<algo>.policies
-        except (OSError, KeyError, IndexError, TypeError, ValueError, zipfile.BadZipFile):
-            raise RisjamError(f"--sb3 {path}: not a Stable-Baselines3 zip whose algorithm can be read; "
-                              "name it with --sb3-algo") from None
-    cls = getattr(sb3, algo.upper(), None)
-    if cls is None:
-        raise RisjamError(f"--sb3-algo {algo}: not an algorithm of Stable-Baselines3")
-    try:
-        return cls.load(str(path), device="cpu")
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
-        raise RisjamError(f"--sb3 {path}: cannot load it as {algo.upper()} ({exc})") from None
+    policy = sb3.load_sb3(path, algo, trust=trust, warn=warn)
+    algo_name = getattr(policy, "algo", None) or sb3.identify(path, algo)[1]
+    policy = policy if not trust else _Trusted(policy)
+    policy.risjam_origin = {"kind": "sb3", "file": path.name, "sha256": sb3.sha256(path), "algo": algo_name,
+                            "loader": "stable-baselines3 load (--sb3-trust)" if trust else "weights only",
+                            "saved_with": sb3.sb3_version(path)}
+    return policy
+
+
+class _Trusted:
+    """An SB3 model loaded by SB3 itself, with the provenance attribute a model of another class may refuse."""
+
+    def __init__(self, model: Any):
+        self.model = model
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True):
+        return self.model.predict(obs, deterministic=deterministic)
 
 
 # --------------------------------------------------------------------------------------------------------- evaluate
@@ -167,19 +229,25 @@ def evaluate(policy: Any, N: int | None = 20, label: str = "my-policy", out: str
              durations: Sequence[float] = PROTOCOL_DURATIONS_S, episodes: int = PROTOCOL_EPISODES,
              scenario: Scenario | None = None, sets: Mapping[str, Any] | None = None,
              jammers: Sequence[tuple[float, float]] | None = None, trajectories: int = 3, description: str = "",
-             learned: bool = True, source: str = "python") -> Path:
+             learned: bool = True, source: str = "python", replace: bool = False,
+             warn: Callable[[str], None] | None = None) -> Path:
     """Fly ``policy`` on the test protocol and write the run directory ``out`` (default ``runs/<label>-N<N>``).
 
     ``N``: RIS elements (5 x N/5 array; None keeps ``scenario``'s).  ``scenario`` / ``sets``: the scenario (default:
     the shipped one) and key overrides, e.g. ``{"p_jam_dbm": 20}``.  ``durations``, ``episodes``: T and test episodes
     per T (default: the paper's 5-40 s, 500).  ``learned``: False for a policy without training randomness (a scripted
     flight): the statistics then resample only its test episodes, not its seeds.  ``out`` must not exist or be empty
-    (a run directory is never replaced); on an error it is left as it was.  Returns ``out``.
+    (a run directory is never replaced) unless ``replace``: then an earlier scored policy run there is re-scored in
+    place.  The run is built beside ``out`` and put in place whole, so on an error (or Ctrl-C) ``out`` is left as it
+    was.  ``warn`` (default ``warnings.warn``) gets one message if any action lay outside [-1, 1] (clipped by the
+    simulator), with the fraction clipped.  config.json and test_config.json record where the policy came from
+    (:func:`origin`: an SB3 zip's sha256, or ``module:qualname`` and its source file's sha256) and
+    :func:`package_versions`.  Returns ``out``.
     """
-    from risjam.storage.atomic import ensure_writable_dir
     from risjam.protocol.evaluate import evaluate as protocol
-    from risjam.storage.rundir import mark_complete, write_config
     from risjam.sim.batch import OBS_DIM, BatchSim
+    from risjam.storage.atomic import ensure_writable_dir, install_dir, staging_dir
+    from risjam.storage.rundir import mark_complete, read_config, write_config
 
     check_label(label)
     overrides = dict(sets or {})
@@ -193,22 +261,46 @@ def evaluate(policy: Any, N: int | None = 20, label: str = "my-policy", out: str
     n = sc.n_elements if sc.ris else 0
     run = Path(out) if out is not None else Path("runs") / f"{label}-N{n}"
     if run.exists() and (not run.is_dir() or any(run.iterdir())):
-        raise RisjamError(f"{run} exists and is not empty: a run directory is never replaced; choose another out")
+        if not replace:
+            raise RisjamError(f"{run} exists and is not empty: a run directory is never replaced unasked; choose "
+                              "another out, or re-score a policy run there with --replace (replace=True)")
+        if run.is_dir() and (run / "config.json").is_file() and read_config(run).get("algo") == ALGO:
+            pass
+        else:
+            raise RisjamError(f"{run} is not a scored policy run (no config.json with algo \"{ALGO}\"): --replace "
+                              "re-scores only a run written by --policy / --sb3 / risjam.evaluate")
     act_dim = BatchSim(sc).action_dim
     flyer = SeedPolicies(policy, act_dim)
-    existed = run.is_dir()
-    ensure_writable_dir(run)
-    try:
-        write_config(run, {"algo": ALGO, "label": label, "n_elements": n, "obs_dim": OBS_DIM, "act_dim": act_dim,
-                           "description": description or f"a user's policy ({source})", "policy": source,
-                           "learned": bool(learned), "seeds": list(flyer.seeds), "scenario": sc.to_dict()})
-        protocol(run, [float(t) for t in durations], int(episodes), jammers, int(trajectories), policy=flyer)
-        mark_complete(run)
-    except BaseException:
-        if existed:
-            for child in run.iterdir():
-                shutil.rmtree(child) if child.is_dir() else child.unlink()
+    origins = []
+    for seed, p in zip(flyer.seeds, flyer.policies):
+        o = origin(p)
+        same = next((x for x in origins if {k: v for k, v in x.items() if k != "seeds"} == o), None)
+        if same is not None:
+            same["seeds"].append(seed)
         else:
-            shutil.rmtree(run, ignore_errors=True)
-        raise
+            origins.append({**o, "seeds": [seed]})
+    record = {"policy": source, "policy_origin": origins, "versions": package_versions()}
+    flyer.provenance = record
+    ensure_writable_dir(run.parent)
+    holder = staging_dir(run)  # the new run is built at holder/<name>, so its files record its own name
+    staged = holder / run.name
+    try:
+        staged.mkdir()
+        write_config(staged, {"algo": ALGO, "label": label, "n_elements": n, "obs_dim": OBS_DIM, "act_dim": act_dim,
+                              "description": description or f"a user's policy ({source})", **record,
+                              "learned": bool(learned), "seeds": list(flyer.seeds), "scenario": sc.to_dict()})
+        protocol(staged, [float(t) for t in durations], int(episodes), jammers, int(trajectories), policy=flyer)
+        mark_complete(staged)
+        install_dir(staged, run)
+    finally:
+        shutil.rmtree(holder, ignore_errors=True)
+    if flyer.clipped_fraction > 0:
+        message = (f"{label}: {100 * flyer.clipped_fraction:.3g} % of the action entries lay outside [-1, 1] and "
+                   "were clipped to it by the simulator")
+        if warn is None:
+            import warnings
+
+            warnings.warn(message, stacklevel=2)
+        else:
+            warn(message)
     return run

@@ -95,6 +95,10 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
 
     learned = algo not in NON_LEARNED
     label = config.get("label") or system_name(algo, base.phase_bits)
+    if policy is None and algo == "policy":  # risjam.protocol.byo.ALGO: a scored policy has no trained actor here
+        raise RisjamError(f"{run_dir} is a scored policy run ({config.get('policy', 'risjam.evaluate')}), not a "
+                          f"trained one: re-score it in place with `risjam test {config.get('policy', '--policy ...')}"
+                          f" --out {run_dir} --replace` (or risjam.evaluate(..., out=..., replace=True))")
     if policy is None:
         policy = load_policy(run_dir) if learned else None
     jammers = list(jammers) if jammers else [tuple(base.q_jammer[:2])]
@@ -130,8 +134,11 @@ def evaluate(run_dir: str | Path, durations_s: Sequence[float], episodes: int,
     try:
         ep_path = write_table(pd.concat(ep_rows, ignore_index=True), staged / "episodes.csv", TEST_EPISODES)
         st_path = write_table(pd.concat(step_rows, ignore_index=True), staged / "steps.csv", TEST_STEPS)
+        extra = dict(getattr(policy, "provenance", None) or {})  # a user's policy: its origin and versions
+        if hasattr(policy, "clipped_fraction"):
+            extra["actions_clipped_fraction"] = float(policy.clipped_fraction)
         meta = {"durations_s": list(map(float, durations_s)), "episodes": episodes, "jammers": jammers,
-                "trajectory_episodes": trajectory_episodes, "run": run_name(run_dir), **provenance()}
+                "trajectory_episodes": trajectory_episodes, "run": run_name(run_dir), **extra, **provenance()}
         atomic_write_text(staged / "test_config.json", json.dumps(meta, indent=2))
         mark_complete(staged)
         install_dir(staged, out)
