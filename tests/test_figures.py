@@ -119,7 +119,7 @@ def test_fig4_panels_and_curves(tables):
         # per-episode mean, 2 per-seed running averages, their mean, max marker, per-seed 95 %-rise ticks
         assert len(ax.lines) == 6
         assert len(ax.collections) == 2  # two CI bands (2 seeds)
-        assert any(t.get_text().startswith("max reward at episode") for t in ax.texts)
+        assert any(t.get_text().startswith("max reward: ep.") for t in ax.texts)
     assert [ax.get_title()[:3] for ax in fig.axes] == ["(a)", "(b)", "(c)", "(d)", "(e)", "(f)"]
 
 
@@ -136,7 +136,7 @@ def test_fig4_per_seed_curves_and_convergence_ticks(tables):
             for _, g in sub.sort_values("episode").groupby("seed")]
     ticks = next(line for line in ax.lines if line.get_marker() == "|")
     assert sorted(np.asarray(ticks.get_xdata()).tolist()) == sorted(conv)
-    note = next(t.get_text() for t in ax.texts if t.get_text().startswith("max reward at episode"))
+    note = next(t.get_text() for t in ax.texts if t.get_text().startswith("max reward: ep."))
     assert f"[{min(conv)}–{max(conv)}]" in note
 
 
@@ -403,7 +403,8 @@ def test_identical_paths_are_labelled(tables):
     same = [base[base.seed == base.seed.min()].assign(algo=a) for a in ("straight", "straight-cophase")]
     f6 = figures.fig6(pd.concat([steps, *same], ignore_index=True), tables["landmarks"])
     labels = [t.get_text() for t in f6.legends[0].get_texts()]
-    assert "Straight, θ=0 (same path)" in labels and "Straight + co-phased RIS (same path)" in labels
+    assert "Straight, θ=0 (same path as TD3, N=20, seed 0)" in labels  # names the system (and seed) it hides under
+    assert "Straight + co-phased RIS (same path as TD3, N=20, seed 0)" in labels
     # the first of the identical paths keeps its plain label (plus which of its seeds is the full line)
     assert "TD3, N=20 (seed 0; light: 1 more seed)" in labels
 
@@ -601,3 +602,66 @@ def test_captions_are_no_wider_than_the_figure(tables):
         for line in title.get_text().split("\n"):
             assert 0 < len(line) < 90, (fn.__name__, line)
         assert all(ax.get_window_extent(r).width > 0.6 * width for ax in fig.axes), fn.__name__
+
+
+def test_fig4_note_covers_no_tick_label(results):
+    """The per-panel note (max reward, 95 % of rise) lies inside its axes and over no tick label, in the committed
+    data's Fig 4 (whose long episode numbers once pushed it over the -5000 label)."""
+    from risjam.storage.gather import read_results
+
+    fig = figures.fig4(read_results(results, {"train"})["train"])
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    r = canvas.get_renderer()
+    for ax in fig.axes:
+        (note,) = [t for t in ax.texts if t.get_text().startswith("max reward: ep.")]
+        box = note.get_bbox_patch().get_window_extent(r)
+        assert ax.get_window_extent(r).contains(box.x0, box.y0) and ax.get_window_extent(r).contains(box.x1, box.y1)
+        labels = [t for t in ax.get_yticklabels() + ax.get_xticklabels() if t.get_visible() and t.get_text()]
+        assert labels and not any(box.overlaps(t.get_window_extent(r)) for t in labels), ax.get_title()
+
+
+def test_user_systems_get_distinct_styles_apart_from_the_committed_ones():
+    """Every user system of a figure its own colour and marker, from a palette at least 0.2 (RGB distance) from every
+    committed system's colour; outside a figure the style is still a user one."""
+    from matplotlib.colors import to_rgb
+
+    from risjam.figures.style import REFERENCES, SYSTEMS, USER_COLORS, user_systems
+
+    committed = [s.color for s in (*SYSTEMS, *REFERENCES)]
+    for u in USER_COLORS:
+        assert min(np.linalg.norm(np.subtract(to_rgb(u), to_rgb(c))) for c in committed) >= 0.2, u
+    users = [("my-policy", 20), ("sb3-td3", 20), ("sb3-sac", 20), ("hover", 5), ("td3-again", 20)]
+    with user_systems([*users, ("td3", 20), ("straight", 20)]) as order:
+        assert order == sorted(users)
+        styles = [system_style(*k) for k in users]
+    assert len({s.color for s in styles}) == len(users) and len({s.marker for s in styles}) == len(users)
+    assert not {s.color for s in styles} & set(committed)
+    assert not {s.marker for s in styles} & {s.marker for s in (*SYSTEMS, *REFERENCES)}
+    assert system_style("my-policy", 20).color in USER_COLORS and system_style("td3", 40).color == "#6a3d9a"
+
+
+def test_figures_that_leave_a_user_system_out_say_so(results, tmp_path):
+    """Plotting the committed results with a user's run: Fig 4 and Fig 11 (and 12-16) name the user system they do
+    not draw, with the reason, on the terminal and under the figure; Fig 7 draws it and says nothing."""
+    from risjam.figures.render import draw, left_out
+    from risjam.storage.gather import read_results
+
+    tabs = read_results(results, {"train", "test_episodes", "test_steps", "landmarks", "beyond_phase_bits"})
+    ep = tabs["test_episodes"]
+    mine = ep[(ep.algo == "td3") & (ep.n_elements == 20)].assign(algo="my-agent")
+    tabs = {**tabs, "test_episodes": pd.concat([ep, mine], ignore_index=True)}
+    out, why = left_out("4", tabs)
+    assert out == [("my-agent", 20)] and "six systems" in why
+    assert left_out("13", tabs)[0] == [("my-agent", 20)] and "beyond_phase_bits.csv" in left_out("13", tabs)[1]
+    assert left_out("7", tabs) == ([], "")
+    notes: list[str] = []
+    draw(tabs, tmp_path, ["4", "7", "11"], notice=notes.append)
+    assert any(n.startswith("fig4 leaves out my-agent, N=20: Fig 4 draws") for n in notes), notes
+    assert any(n.startswith("fig11 leaves out my-agent, N=20") for n in notes), notes
+    assert not any(n.startswith("fig7") for n in notes)
+    fig = figures.fig4(tabs["train"])
+    from risjam.figures.render import _footnote
+
+    _footnote(fig, "Not shown: x")
+    assert fig.texts[-1].get_text() == "Not shown: x"

@@ -23,7 +23,7 @@ from risjam.errors import RisjamError
 from risjam.figures.beyond import fig12, fig13, fig14, fig15
 from risjam.figures.data import landmark_jammer
 from risjam.figures.robustness import fig11
-from risjam.figures.style import close, to_bytes
+from risjam.figures.style import close, is_user_system, system_style, to_bytes, user_systems
 from risjam.figures.testing import fig7, fig8, fig9, fig10
 from risjam.figures.training import fig4, fig_saturation
 from risjam.figures.trajectory import fig5, fig6
@@ -76,6 +76,39 @@ def figure_ids(figs: str | int | Iterable[str | int] = "all") -> list[str]:
 
 
 SWEEP = "sweep"  # the key of a sweep.csv in a tables mapping
+#: figures that draw only some systems: why a user system (a --label, a scored policy) is not among them
+LEAVES_OUT = {
+    "4": "Fig 4 draws the training curves of the paper's six systems only",
+    "11": "Fig 11 compares the paper's TD3 and DDPG systems only",
+    **{f: "not in {table}.csv: its experiment (risjam beyond) was not run on it" for f in OPTIONAL_FIGS},
+}
+#: tables whose systems a figure may draw (the rest of the user systems present are left out, and said so)
+_SHOWN_FROM = {"12": "beyond_csi", "13": "beyond_phase_bits", "14": "beyond_jammer_motion", "15": "beyond_ris_size",
+               "16": "beyond_validity"}
+
+
+def _keys(df: pd.DataFrame | None) -> set[tuple[str, int]]:
+    if df is None or not {"algo", "n_elements"} <= set(df.columns):
+        return set()
+    return {(str(a), int(n)) for a, n in df[["algo", "n_elements"]].drop_duplicates().itertuples(index=False)}
+
+
+def left_out(fid: str, tables: Mapping[str, pd.DataFrame]) -> tuple[list[tuple[str, int]], str]:
+    """The user systems of ``tables`` (test, steps, train) that figure ``fid`` does not draw, and why."""
+    if fid not in LEAVES_OUT:
+        return [], ""
+    present = {k for t in (TEST_EPISODES, TEST_STEPS, TRAIN) for k in _keys(tables.get(t.name))
+               if is_user_system(*k)}
+    shown = _keys(tables.get(_SHOWN_FROM[fid])) if fid in _SHOWN_FROM else set()
+    return sorted(present - shown), LEAVES_OUT[fid].format(table=_SHOWN_FROM.get(fid, ""))
+
+
+def _footnote(fig: Figure, text: str) -> None:
+    """A small note under the figure (wrapped to its width)."""
+    import textwrap
+
+    width = int(fig.get_figwidth() * 24)  # characters of ~5.5 pt per line across the figure
+    fig.text(0.0, 0.0, "\n".join(textwrap.wrap(text, width)), fontsize=5.5, color="0.3", ha="left", va="top")
 
 
 @dataclass
@@ -115,6 +148,18 @@ def draw(tables: Mapping[str, pd.DataFrame], out_dir: str | os.PathLike,
         ids = [f for f in ids if f not in DIAGNOSTIC_FIGS or _recorded(tables, *DIAGNOSTIC_FIGS[f])]
     drawn = Drawn()
     rendered: list[tuple[Path, bytes]] = []
+    with user_systems(set().union(*(_keys(tables.get(t.name)) for t in (TEST_EPISODES, TEST_STEPS, TRAIN)))):
+        _draw_each(ids, tables, out_dir, drawn, rendered, notice)
+    for path, data in rendered:
+        if path.is_file() and path.read_bytes() == data:
+            drawn.unchanged.append(path)
+        else:
+            atomic_write_bytes(path, data)
+        drawn.paths.append(path)
+    return drawn
+
+
+def _draw_each(ids, tables, out_dir: Path, drawn: Drawn, rendered: list, notice) -> None:
     for fid in ids:
         name = f"fig{fid}" if fid.isdigit() else fid  # sensitivity.png, saturation.png
         try:
@@ -128,13 +173,10 @@ def draw(tables: Mapping[str, pd.DataFrame], out_dir: str | os.PathLike,
                 raise
             drawn.skipped[fid] = str(exc).removeprefix(f"{name}: ")
             notice(f"{name} skipped: {drawn.skipped[fid]}")
-    for path, data in rendered:
-        if path.is_file() and path.read_bytes() == data:
-            drawn.unchanged.append(path)
-        else:
-            atomic_write_bytes(path, data)
-        drawn.paths.append(path)
-    return drawn
+            continue
+        out, why = left_out(fid, tables)
+        if out and notice is not None:
+            notice(f"{name} leaves out {', '.join(system_style(*k).label for k in out)}: {why}")
 
 
 def _recorded(tables: Mapping[str, pd.DataFrame], table: str, column: str) -> bool:
@@ -161,6 +203,9 @@ def _render_one(fid: str, name: str, tables: Mapping[str, pd.DataFrame], out_dir
         except RisjamError as exc:
             msg = str(exc)
             raise RisjamError(msg if msg.startswith(f"{name}:") else f"{name}: {msg}") from None
+    out, why = left_out(fid, tables)
+    if out:  # said in the figure too, not only on the terminal
+        _footnote(fig, f"Not shown: {', '.join(system_style(*k).label for k in out)} ({why}).")
     try:
         return [(out_dir / f"{name}.{fmt}", to_bytes(fig, fmt)) for fmt in FORMATS]
     finally:

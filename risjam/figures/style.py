@@ -4,9 +4,11 @@ A *system* is the pair ``(algo, n_elements)`` of the tidy tables (risjam.storage
 Section V are listed in :data:`SYSTEMS` in the order of the panels of Fig. 4; the non-learning references and the
 model-based planner in :data:`REFERENCES` (greys and dark colours, dotted/dash-dotted: yardsticks, not contenders).  A
 reference on another RIS size keeps its colour and gets ", N=<n>" in its label.  Any other system found in the data
-gets a generated label and a spare colour (a system trained with b-bit phases, ``<algo>-b<b>``, its system's colour
-with a dotted line), so nothing present is silently dropped (except in the fixed 2x3 grid of
-Fig. 4, which shows trained systems only).
+gets a generated label: a system trained with b-bit phases, ``<algo>-b<b>``, its system's colour with a dotted line;
+a *user system* (a run's ``--label``, a scored policy) a colour and marker of :data:`USER_COLORS` / :data:`USER_MARKERS`,
+a palette apart from every committed system's, with its own dash-dot line.  Within a figure the user systems get the
+palette in order (:func:`user_systems`, set by the renderer), so no two share a colour or a marker.  A figure that
+leaves a user system out says so (:func:`risjam.figures.render.draw`'s notices and footnote).
 """
 
 from __future__ import annotations
@@ -87,6 +89,11 @@ _BY_KEY = {s.key: s for s in (*SYSTEMS, *REFERENCES)}
 _REF_BY_ALGO = {s.algo: s for s in REFERENCES}
 _SPARE = ("#bcbd22", "#393b79", "#637939", "#843c39", "#7b4173", "#3182bd")
 _SPARE_MARKERS = ("P", "X", "H", "<", ">")
+#: user systems' palette: hues and markers no committed system uses (tests/test_figures.py checks the distances)
+USER_COLORS = ("#e6ab02", "#00a087", "#ff4fa0", "#00468b", "#a6761d", "#5ec962", "#800000", "#8a2be2")
+USER_MARKERS = ("P", "X", "H", "d", "<", ">", "8", "1")
+USER_LINESTYLE = (0, (3, 1, 1, 1))  # dash-dot, dense: no committed system's line
+_USER_ORDER: dict[tuple[str, int], int] = {}  # user system -> palette index (user_systems())
 #: markers of a system trained at b-bit phases (its system's colour, a marker of its own: Figs 7-8 show markers)
 _BITS_MARKERS = ("d", "<", ">", "1", "2")
 _NAMES = {"td3": "TD3", "ddpg": "DDPG", "baseline1": "Baseline 1", "baseline2": "Baseline 2"}
@@ -106,10 +113,35 @@ def system_style(algo: str, n_elements: int) -> SystemStyle:
     if key[0] in _REF_BY_ALGO:
         ref = _REF_BY_ALGO[key[0]]
         return SystemStyle(key[0], key[1], f"{ref.label}, N={key[1]}", ref.color, ref.marker, ref.linestyle)
-    idx = zlib.crc32(f"{key[0]} {key[1]}".encode())  # a run label (bring-your-own agent) or an unknown algo
     name = _NAMES.get(key[0], key[0])
-    return SystemStyle(key[0], key[1], f"{name}, N={key[1]}", _SPARE[idx % len(_SPARE)],
-                       _SPARE_MARKERS[(idx // len(_SPARE)) % len(_SPARE_MARKERS)], "-")
+    # a run label (bring-your-own agent): its place among the figure's user systems, else a stable hash of its name
+    idx = _USER_ORDER.get(key, zlib.crc32(f"{key[0]} {key[1]}".encode()))
+    return SystemStyle(key[0], key[1], f"{name}, N={key[1]}", USER_COLORS[idx % len(USER_COLORS)],
+                       USER_MARKERS[(idx + idx // len(USER_COLORS)) % len(USER_MARKERS)], USER_LINESTYLE)
+
+
+def is_user_system(algo: str, n_elements: int) -> bool:
+    """Whether a system is none of the committed ones (the paper's, the references, their b-bit variants)."""
+    key = (str(algo), int(n_elements))
+    base, sep, bits = key[0].rpartition("-b")
+    if sep and bits.isdigit() and base:
+        return is_user_system(base, key[1])
+    return key not in _BY_KEY and key[0] not in _REF_BY_ALGO
+
+
+@contextlib.contextmanager
+def user_systems(keys) -> Iterator[list[tuple[str, int]]]:
+    """Within the block, the user systems among ``keys`` take the palette in sorted order (distinct colours and
+    markers for up to len(USER_COLORS) of them); yields them sorted."""
+    users = sorted({(str(a), int(n)) for a, n in keys if is_user_system(a, n)})
+    saved = dict(_USER_ORDER)
+    _USER_ORDER.clear()
+    _USER_ORDER.update({k: i for i, k in enumerate(users)})
+    try:
+        yield users
+    finally:
+        _USER_ORDER.clear()
+        _USER_ORDER.update(saved)
 
 
 def system_order(keys: list[tuple[str, int]]) -> list[tuple[str, int]]:

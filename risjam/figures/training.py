@@ -67,9 +67,10 @@ def fig4(train: pd.DataFrame) -> Figure:
             peaks = np.array([s["max_reward_episode"] for s in stats])
             ax.plot(conv, np.zeros_like(conv), transform=ax.get_xaxis_transform(), marker="|", ms=6, mew=1.0,
                     color="0.3", ls="none", clip_on=False)
+            # short enough to sit inside the axes, and clipped to them: it never covers a tick label
             ax.text(0.97, 0.04, _spread_note(peaks, conv), transform=ax.transAxes, ha="right", va="bottom",
-                    fontsize=5.8, color="0.15", bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none",
-                                                       "alpha": 0.7})
+                    fontsize=5.8, color="0.15", clip_on=True,
+                    bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.7})
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # episodes are whole: no 1.5 on a short run
             ax.text(0.03, 0.95, f"{n_seeds} seed{'s' if n_seeds > 1 else ''}", transform=ax.transAxes,
                     ha="left", va="top", fontsize=6, color="0.3")
@@ -97,7 +98,7 @@ def _spread_note(peaks: np.ndarray, conv: np.ndarray) -> str:
             return f"{int(x[0])}"
         return f"{np.median(x):.0f} [{int(x.min())}–{int(x.max())}]"
 
-    return f"max reward at episode {spread(peaks)}\nconverged (95 % of rise) at episode {spread(conv)}"
+    return f"max reward: ep. {spread(peaks)}\n95 % of rise: ep. {spread(conv)}"
 
 
 def fig_saturation(train: pd.DataFrame) -> Figure:

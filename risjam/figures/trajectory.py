@@ -2,7 +2,7 @@
 and projected.
 
 The non-learning references are systems like any other (their own labels, ``risjam.figures.style.REFERENCES``); the
-three straight flights share one path, so all but the first are labelled "(same path)".
+three straight flights share one path, so all but the first are labelled "(same path as ...)", naming it.
 """
 
 from __future__ import annotations
@@ -71,16 +71,22 @@ def _seed_note(per_seed: dict[int, pd.DataFrame]) -> str:
     return f" (seed {seeds[0]}; light: {more} more seed{'s' if more > 1 else ''})" if more else ""
 
 
-def path_labels(trajs: dict[tuple[str, int], pd.DataFrame]) -> dict[tuple[str, int], str]:
+def path_labels(trajs: dict[tuple[str, int], pd.DataFrame],
+                per_seed: dict[tuple[str, int], dict[int, pd.DataFrame]] | None = None) -> dict[tuple[str, int], str]:
     """Legend label per system; a system flying exactly the path of one listed before it (the reference flights
-    differ only in their RIS phases) is labelled "(same path)", since its line hides under the other."""
+    differ only in their RIS phases; a user's agent may copy a committed one) is labelled "(same path as <that
+    system>[, seed <s>])", since its line hides under the other (the seed named when that system has several)."""
     out: dict[tuple[str, int], str] = {}
-    seen: list[np.ndarray] = []
+    seen: list[tuple[tuple[str, int], np.ndarray]] = []
     for key, tr in trajs.items():
         xyz = tr[["x", "y", "z"]].to_numpy(float)
-        same = any(p.shape == xyz.shape and np.allclose(p, xyz, atol=1e-6, rtol=0) for p in seen)
-        out[key] = system_style(*key).label + (" (same path)" if same else "")
-        seen.append(xyz)
+        under = next((k for k, p in seen if p.shape == xyz.shape and np.allclose(p, xyz, atol=1e-6, rtol=0)), None)
+        out[key] = system_style(*key).label
+        if under is not None:
+            seeds = list((per_seed or {}).get(under, {}))
+            seed = f", seed {seeds[0]}" if len(seeds) > 1 else ""
+            out[key] += f" (same path as {system_style(*under).label}{seed})"
+        seen.append((key, xyz))
     return out
 
 
@@ -117,7 +123,7 @@ def fig5(test_steps: pd.DataFrame, landmarks: pd.DataFrame, duration_s: float | 
     with style():
         fig = new_figure(COLUMN_W, 3.3)
         ax = fig.add_subplot(projection="3d")
-        labels = path_labels(trajs)
+        labels = path_labels(trajs, per_seed)
         for key, tr in trajs.items():
             s = system_style(*key)
             ax.plot(tr["x"], tr["y"], tr["z"], color=s.color, ls=s.linestyle, lw=1.1,
@@ -153,7 +159,7 @@ def fig6(test_steps: pd.DataFrame, landmarks: pd.DataFrame, duration_s: float | 
     with style():
         fig = new_figure(COLUMN_W, 5.0)
         ax_xy, ax_z = fig.subplots(2, 1, height_ratios=[1.35, 1])
-        labels = path_labels(trajs)
+        labels = path_labels(trajs, per_seed)
         for key, tr in trajs.items():
             s = system_style(*key)
             label = labels[key] + _seed_note(per_seed[key])

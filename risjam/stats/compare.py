@@ -11,6 +11,12 @@ episodes ending within the goal radius, 0-1) higher.  Verdict: **Better** when t
 **Worse** when it excludes 0 the other way, **Inconclusive** otherwise -- always when a learned side has a single
 training seed (its CI over seeds is unbounded).  A run whose ``config.json`` says ``"learned": false`` (a scripted
 policy) has no training randomness: only its episodes are resampled.
+
+One learned seed: the spread between training runs of A is unmeasured, so ``ci_lo`` / ``ci_hi`` are -inf / inf and
+the verdict is Inconclusive; beside them ``ci_lo_within_seed`` / ``ci_hi_within_seed`` give the CI with A's one seed
+held fixed (only its test episodes resampled, B as always), labelled "within A's seed": it says how well the test
+measured this trained agent, not how another training run would do.  P(A better) is the probability that a seed of A
+drawn at random beats one of B in the better direction, ties counting half (two systems that never reach q_F tie).
 """
 
 from __future__ import annotations
@@ -34,7 +40,14 @@ WORDS = ("Better", "Worse", "Inconclusive")
 RULE = ("Verdict rule (as in the REPORT): **Better** only when the 95 % bootstrap CI of A - B (over training seeds, "
         "then test episodes) excludes 0 in the metric's better direction (rate: higher, finishing distance: lower, "
         "goal reached: higher); **Worse** when it excludes 0 the other way; **Inconclusive** otherwise -- in "
-        "particular whenever a learned system has a single training seed.")
+        "particular whenever a learned system has a single training seed.  P(A better): the chance that a seed of A "
+        "drawn at random beats a seed of B drawn at random in the better direction, ties counting half.")
+ONE_SEED = ("A has a single training seed: its spread between training runs is unmeasured, so the CI over seeds is "
+            "unbounded and the verdict Inconclusive.  \"within A's seed\" is the 95 % CI with that seed held fixed "
+            "(only its test episodes resampled): how precisely the test measured this one trained agent, not how "
+            "another training run would do.  Train more seeds (a mapping {seed: policy}) for a verdict; a policy "
+            "without training randomness is scored with --scripted (learned=False), which resamples only its "
+            "episodes.")
 
 
 def _nominal(test: pd.DataFrame) -> pd.DataFrame:
@@ -75,9 +88,13 @@ def compare(runs: Sequence[str | os.PathLike], results: str | os.PathLike = "res
     if "test_episodes" not in ref_tabs:
         raise RisjamError(f"--results {results}: no test_episodes table to compare against")
     refs = system_scores(_nominal(ref_tabs["test_episodes"]), n_boot)
-    rows = []
+    rows, seen = [], {}
     for run in map(Path, runs):
         for name_a, a in _run_scores(run, n_boot).items():
+            if name_a in seen:
+                raise RisjamError(f"--run {seen[name_a]} and --run {run} both hold system {name_a}: give one of them "
+                                  "another --label (risjam test --policy/--sb3 --label, risjam train --label)")
+            seen[name_a] = run
             for name_b, b in refs.items():
                 common = sorted(set(np.round(a.durations, 9)) & set(np.round(b.durations, 9)))
                 if durations is not None:
@@ -86,7 +103,12 @@ def compare(runs: Sequence[str | os.PathLike], results: str | os.PathLike = "res
                     d = DIRECTIONS[metric]
                     for t in common:
                         ta, tb = test_term(a, metric, t, [t]), test_term(b, metric, t, [t])
-                        st = contrast_stats([ta], [tb], d, f"compare-{name_a}-{name_b}-{metric}-{t:g}")
+                        key = f"compare-{name_a}-{name_b}-{metric}-{t:g}"
+                        st = contrast_stats([ta], [tb], d, key)
+                        within = (np.nan, np.nan)
+                        if ta.learned and ta.point.size == 1:  # one seed: the CI with it held fixed, labelled so
+                            w = contrast_stats([dataclasses.replace(ta, learned=False)], [tb], d, key)
+                            within = (w["ci_lo"], w["ci_hi"])
                         ja = int(np.nonzero(np.isclose(a.durations, t))[0][0])
                         jb = int(np.nonzero(np.isclose(b.durations, t))[0][0])
                         rows.append({"system_a": name_a, "run": str(run), "system_b": name_b, "metric": metric,
@@ -94,7 +116,8 @@ def compare(runs: Sequence[str | os.PathLike], results: str | os.PathLike = "res
                                      "episodes_a": int(a.episodes[:, ja].min()),
                                      "episodes_b": int(b.episodes[:, jb].min()),
                                      "mean_a": st["mean_a"], "mean_b": st["mean_b"], "diff": st["diff"],
-                                     "ci_lo": st["ci_lo"], "ci_hi": st["ci_hi"], "p_better": st["p_improve"],
+                                     "ci_lo": st["ci_lo"], "ci_hi": st["ci_hi"], "ci_lo_within_seed": within[0],
+                                     "ci_hi_within_seed": within[1], "p_better": st["p_improve"],
                                      "verdict": verdict(st["ci_lo"], st["ci_hi"], d, WORDS)})
     if not rows:
         raise RisjamError(f"no mission duration T tested both by {', '.join(map(str, runs))} and by {results}")
@@ -103,6 +126,19 @@ def compare(runs: Sequence[str | os.PathLike], results: str | os.PathLike = "res
 
 def _num(v: float, digits: int = 3) -> str:
     return "inf" if v == np.inf else "-inf" if v == -np.inf else f"{v:.{digits}f}"
+
+
+def _ci(r) -> str:
+    """The CI over seeds, and for one learned seed of A also the CI within that seed, labelled."""
+    text = f"[{_num(r.ci_lo)}, {_num(r.ci_hi)}]"
+    lo = getattr(r, "ci_lo_within_seed", np.nan)
+    if not pd.isna(lo):
+        text += f"; within A's seed [{_num(lo)}, {_num(r.ci_hi_within_seed)}]"
+    return text
+
+
+def _one_seed(df: pd.DataFrame) -> bool:
+    return "ci_lo_within_seed" in df.columns and bool(df.ci_lo_within_seed.notna().any())
 
 
 _NAMES = {"mean_rate": "rate (bit/s/Hz)", "final_distance": "finishing distance (m)", "reached": "goal reached (0-1)"}
@@ -119,11 +155,11 @@ def to_markdown(df: pd.DataFrame) -> str:
                 "verdict"]
         body = [(r.system_a, r.system_b, f"{r.duration_s:g}", f"{r.seeds_a}/{r.seeds_b}",
                  f"{r.episodes_a}/{r.episodes_b}", _num(r.mean_a), _num(r.mean_b), _num(r.diff),
-                 f"[{_num(r.ci_lo)}, {_num(r.ci_hi)}]", f"{r.p_better:.2f}", r.verdict)
+                 _ci(r), f"{r.p_better:.2f}", r.verdict)
                 for r in sub.itertuples()]
         blocks.append(f"**{_NAMES[metric]}** ({'higher' if DIRECTIONS[metric] > 0 else 'lower'} is better)\n\n"
                       + table(head, body))
-    return "\n\n".join(blocks) + "\n\n" + RULE + "\n"
+    return "\n\n".join(blocks) + "\n\n" + RULE + ("\n\n" + ONE_SEED if _one_seed(df) else "") + "\n"
 
 
 def write(df: pd.DataFrame, out_dir: str | os.PathLike) -> tuple[Path, Path]:
@@ -146,7 +182,10 @@ def summary_text(df: pd.DataFrame) -> str:
                      "95 % CI, P(A better)")
         w_a, w_b = max(map(len, sub.system_a)), max(map(len, sub.system_b))
         lines += [f"  {r.system_a:<{w_a}}  vs {r.system_b:<{w_b}}  T={r.duration_s:<4g} {_num(r.diff):>8}  "
-                  f"[{_num(r.ci_lo)}, {_num(r.ci_hi)}]  P={r.p_better:.2f}  {r.verdict}" for r in sub.itertuples()]
+                  f"{_ci(r)}  P={r.p_better:.2f}  {r.verdict}" for r in sub.itertuples()]
+    if _one_seed(df):
+        lines.append(ONE_SEED)
+    lines.append("P(A better): a random seed of A against a random seed of B, ties counting half.")
     return "\n".join(lines)
 
 

@@ -610,11 +610,14 @@ COMPARE = Table(
         "diff": "float64",  # mean_a - mean_b
         "ci_lo": "float64",  # 95 % two-stage bootstrap CI of diff (stats.statistics); -inf/inf if a learned side has 1 seed
         "ci_hi": "float64",
+        "ci_lo_within_seed": "float64",  # A has one learned seed: the CI with it held fixed (episodes resampled)
+        "ci_hi_within_seed": "float64",
         "p_better": "float64",  # P(a seed of A beats a seed of B in the metric's better direction), ties 1/2
         "verdict": "string",  # Better | Worse | Inconclusive: the REPORT's rule (CI excludes 0) in that direction
     },
     ("system_a", "run", "system_b", "metric", "duration_s"),
     "One row per (compared system, committed system, metric, T): A - B, its CI, P(A better), verdict.",
+    optional=("ci_lo_within_seed", "ci_hi_within_seed"),  # NaN (not written) unless A has one learned seed
 )
 
 FINDINGS_VALIDITY = Table(
