@@ -1,4 +1,4 @@
-"""The rooms of the package and their order (README, "Architecture"): imports point down only, and no two modules
+"""The rooms of the package and their order (docs/ARCHITECTURE.md): imports point down only, and no two modules
 import each other, directly or through others.  Parsed with ast, so lazy imports inside functions count too."""
 
 from __future__ import annotations

@@ -1,9 +1,12 @@
-"""The README's assumptions table is the scenario file's, row for row (so documentation cannot drift)."""
+"""The README (and docs/INTERNALS.md, where its internals moved) against the code: the scenario table is the scenario
+file's row for row, the schema tables the schema's, every snippet runs, every command has its section, and the
+bring-your-own-agent section comes second and states the env's observation and action layout."""
 
 import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+INTERNALS = ROOT / "docs" / "INTERNALS.md"  # the scenario table, the schemas, the pandas snippet
 
 
 def test_readme_table_matches_scenario_file():
@@ -13,7 +16,7 @@ def test_readme_table_matches_scenario_file():
         if m:
             toml_rows[m.group(1)] = (m.group(2), m.group(3))
     readme_rows = {}
-    for line in (ROOT / "README.md").read_text().splitlines():
+    for line in INTERNALS.read_text().splitlines():
         m = re.match(r"^\| `(\w+)` \| `(.+?)` \| (paper|ours) \|", line)
         if m:
             readme_rows[m.group(1)] = (m.group(2), m.group(3))
@@ -31,7 +34,8 @@ def test_every_scenario_field_is_documented_in_the_file():
 
 # --------------------------------------------------------------------------------------------- README code snippets
 def _python_snippets() -> list[str]:
-    return re.findall(r"^```python\n(.*?)^```", (ROOT / "README.md").read_text(), flags=re.M | re.S)
+    text = (ROOT / "README.md").read_text() + INTERNALS.read_text()
+    return re.findall(r"^```python\n(.*?)^```", text, flags=re.M | re.S)
 
 
 def _run(snippet: str) -> dict:
@@ -82,7 +86,7 @@ def test_command_table_has_one_line_and_one_section_per_command():
 
     names = sorted(typer.main.get_command(app).commands)
     readme = (ROOT / "README.md").read_text()
-    table = readme[readme.index("## Commands"):readme.index("### ")]
+    table = readme[readme.index("## Commands"):readme.index("### ", readme.index("## Commands"))]
     for name in names:
         assert re.search(rf"^\| `risjam {name}[` ]", table, flags=re.M), name
         section = re.search(rf"^### `risjam {name}[` ].*?\n```bash\nrisjam {name}", readme, flags=re.M | re.S)
@@ -171,7 +175,7 @@ def test_readme_schema_tables_match_the_schema():
     """Columns, dtypes, doc and key of every documented table; a column's meaning is schema.py's comment on it."""
     from risjam.storage.schema import TABLES
 
-    readme = (ROOT / "README.md").read_text()
+    readme = INTERNALS.read_text()
     comments = _schema_comments()
     for name, table in TABLES.items():
         m = re.search(rf"^\*\*`{name}`\*\* — (.*) Key: `(.*)`\.\n\n\| column \| dtype \| meaning \|\n"
@@ -184,3 +188,37 @@ def test_readme_schema_tables_match_the_schema():
             comment = comments.get(name, {}).get(col, ("", ""))[1]
             if comment:
                 assert meaning.strip() == comment, f"{name}.{col}: README {meaning!r} vs schema {comment!r}"
+
+
+def test_readme_is_short_and_brings_your_own_agent_second():
+    """At most ~25 KB (the internals live in docs/); "Bring your own agent" is the first section after the setup
+    commands and the introduction, and its observation / action layout is the simulator's."""
+    from risjam.sim.batch import LOG_SINR_CLIP, OBS_DIM, POS_SCALE_M
+
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.encode()) <= 26_000
+    sections = re.findall(r"^## (.*)$", readme, flags=re.M)
+    assert sections[0] == "Bring your own agent" and sections[1] == "Commands"
+    byo = readme[readme.index("## Bring your own agent"):readme.index("## Commands")]
+    assert f"obs (B, {OBS_DIM}) float32" in byo
+    assert f"(q_t − q_F) / {POS_SCALE_M:g} m" in byo and "V_t / V_max" in byo and f"clipped to ±{LOG_SINR_CLIP:g}" in byo
+    assert "the N RIS phases, θ_n = π a_n, then the 3\naccelerations" in byo
+    for needle in ("clips every entry to [−1, 1]", "--scripted", "--replace", "--sb3-trust", "weights_only=True",
+                   "ties counting half", "within A's seed", ".csv.gz", "sb3-<zip stem>"):
+        assert needle in byo, needle
+    for doc in ("docs/INTERNALS.md", "docs/ARCHITECTURE.md"):
+        assert f"]({doc})" in readme and (ROOT / doc).is_file()
+
+
+def test_cli_help_agrees_with_the_readme():
+    """The --help texts the README relies on: the default label, the figure range, the next-step hint."""
+    import typer.main
+
+    from risjam.cli import app
+
+    cmd = typer.main.get_command(app)
+    test_opts = {p.name: p.help for p in cmd.commands["test"].params}
+    assert "sb3-<zip stem>" in test_opts["label"] and "--out in place" in test_opts["replace"].replace("\n", " ")
+    assert "--sb3-trust" not in test_opts["sb3"] and "unpickles" in test_opts["sb3_trust"]
+    plot_fig = next(p.help for p in cmd.commands["plot"].params if p.name == "fig")
+    assert "4..16" in plot_fig and "4–16" in (ROOT / "README.md").read_text()
