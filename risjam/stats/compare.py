@@ -12,6 +12,12 @@ episodes ending within the goal radius, 0-1) higher.  Verdict: **Better** when t
 **Worse** when it excludes 0 the other way, **Inconclusive** otherwise -- always when a learned side has a single
 training seed (its CI over seeds is unbounded).  A run whose ``config.json`` says ``"learned": false`` (a scripted
 policy) has no training randomness: only its episodes are resampled.
+
+One learned seed: the spread between training runs of A is unmeasured, so ``ci_lo`` / ``ci_hi`` are -inf / inf and
+the verdict is Inconclusive; beside them ``ci_lo_within_seed`` / ``ci_hi_within_seed`` give the CI with A's one seed
+held fixed (only its test episodes resampled, B as always), labelled "within A's seed": it says how well the test
+measured this trained agent, not how another training run would do.  P(A better) is the probability that a seed of A
+drawn at random beats one of B in the better direction, ties counting half (two systems that never reach q_F tie).
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ import pandas as pd
 
 from risjam.errors import RisjamError
 from risjam.stats.measures import system_scores, test_term
-from risjam.stats.statistics import N_BOOT, decide
+from risjam.stats.statistics import N_BOOT, contrast_stats, decide
 from risjam.storage.schema import COMPARE, VERDICT_COLUMNS, write_table
 
 #: metric -> +1 if higher is better, -1 if lower is better
@@ -39,7 +45,14 @@ RULE = ("Verdict rule (as in the REPORT): **Better** only when the 95 % Welch t 
         "constant: one-sample t; with no learned side, the CI is the test episodes' bootstrap. Measured "
         "false-positive rate on A/A nulls fitted to the committed results: 0.9-5.1 % at 5 and 10 seeds "
         "(calibration.csv; the earlier two-stage bootstrap rule: 8-17 %). compare.csv keeps the bootstrap CI "
-        "(boot_lo, boot_hi) and that rule's verdict (verdict_bootstrap) beside it.")
+        "(boot_lo, boot_hi) and that rule's verdict (verdict_bootstrap) beside it. P(A better): the chance that a "
+        "seed of A drawn at random beats a seed of B drawn at random in the better direction, ties counting half.")
+ONE_SEED = ("A has a single training seed: its spread between training runs is unmeasured, so the CI over seeds is "
+            "unbounded and the verdict Inconclusive.  \"within A's seed\" is the 95 % CI with that seed held fixed "
+            "(only its test episodes resampled): how precisely the test measured this one trained agent, not how "
+            "another training run would do.  Train more seeds (a mapping {seed: policy}) for a verdict; a policy "
+            "without training randomness is scored with --scripted (learned=False), which resamples only its "
+            "episodes.")
 
 
 def _nominal(test: pd.DataFrame) -> pd.DataFrame:
@@ -80,9 +93,13 @@ def compare(runs: Sequence[str | os.PathLike], results: str | os.PathLike = "res
     if "test_episodes" not in ref_tabs:
         raise RisjamError(f"--results {results}: no test_episodes table to compare against")
     refs = system_scores(_nominal(ref_tabs["test_episodes"]), n_boot)
-    rows = []
+    rows, seen = [], {}
     for run in map(Path, runs):
         for name_a, a in _run_scores(run, n_boot).items():
+            if name_a in seen:
+                raise RisjamError(f"--run {seen[name_a]} and --run {run} both hold system {name_a}: give one of them "
+                                  "another --label (risjam test --policy/--sb3 --label, risjam train --label)")
+            seen[name_a] = run
             for name_b, b in refs.items():
                 common = sorted(set(np.round(a.durations, 9)) & set(np.round(b.durations, 9)))
                 if durations is not None:
@@ -91,7 +108,12 @@ def compare(runs: Sequence[str | os.PathLike], results: str | os.PathLike = "res
                     d = DIRECTIONS[metric]
                     for t in common:
                         ta, tb = test_term(a, metric, t, [t]), test_term(b, metric, t, [t])
-                        st = decide([ta], [tb], d, f"compare-{name_a}-{name_b}-{metric}-{t:g}", WORDS)
+                        key = f"compare-{name_a}-{name_b}-{metric}-{t:g}"
+                        st = decide([ta], [tb], d, key, WORDS)
+                        within = (np.nan, np.nan)
+                        if ta.learned and ta.point.size == 1:  # one seed: the CI with it held fixed, labelled so
+                            w = contrast_stats([dataclasses.replace(ta, learned=False)], [tb], d, key)
+                            within = (w["ci_lo"], w["ci_hi"])
                         ja = int(np.nonzero(np.isclose(a.durations, t))[0][0])
                         jb = int(np.nonzero(np.isclose(b.durations, t))[0][0])
                         rows.append({"system_a": name_a, "run": str(run), "system_b": name_b, "metric": metric,
@@ -99,7 +121,8 @@ def compare(runs: Sequence[str | os.PathLike], results: str | os.PathLike = "res
                                      "episodes_a": int(a.episodes[:, ja].min()),
                                      "episodes_b": int(b.episodes[:, jb].min()),
                                      "mean_a": st["mean_a"], "mean_b": st["mean_b"], "diff": st["diff"],
-                                     **{k: st[k] for k in VERDICT_COLUMNS}, "p_better": st["p_improve"],
+                                     **{k: st[k] for k in VERDICT_COLUMNS}, "ci_lo_within_seed": within[0],
+                                     "ci_hi_within_seed": within[1], "p_better": st["p_improve"],
                                      "verdict": st["verdict"], "verdict_bootstrap": st["verdict_bootstrap"]})
     if not rows:
         raise RisjamError(f"no mission duration T tested both by {', '.join(map(str, runs))} and by {results}")
@@ -108,6 +131,19 @@ def compare(runs: Sequence[str | os.PathLike], results: str | os.PathLike = "res
 
 def _num(v: float, digits: int = 3) -> str:
     return "inf" if v == np.inf else "-inf" if v == -np.inf else f"{v:.{digits}f}"
+
+
+def _ci(r) -> str:
+    """The CI over seeds, and for one learned seed of A also the CI within that seed, labelled."""
+    text = f"[{_num(r.ci_lo)}, {_num(r.ci_hi)}]"
+    lo = getattr(r, "ci_lo_within_seed", np.nan)
+    if not pd.isna(lo):
+        text += f"; within A's seed [{_num(lo)}, {_num(r.ci_hi_within_seed)}]"
+    return text
+
+
+def _one_seed(df: pd.DataFrame) -> bool:
+    return "ci_lo_within_seed" in df.columns and bool(df.ci_lo_within_seed.notna().any())
 
 
 _NAMES = {"mean_rate": "rate (bit/s/Hz)", "final_distance": "finishing distance (m)", "reached": "goal reached (0-1)"}
@@ -124,12 +160,11 @@ def to_markdown(df: pd.DataFrame) -> str:
                 "p (Welch)", "P(A better)", "verdict"]
         body = [(r.system_a, r.system_b, f"{r.duration_s:g}", f"{r.seeds_a}/{r.seeds_b}",
                  f"{r.episodes_a}/{r.episodes_b}", _num(r.mean_a), _num(r.mean_b), _num(r.diff),
-                 f"[{_num(r.ci_lo)}, {_num(r.ci_hi)}]", "–" if np.isnan(r.p_value) else f"{r.p_value:.3f}",
-                 f"{r.p_better:.2f}", r.verdict)
+                 _ci(r), "–" if np.isnan(r.p_value) else f"{r.p_value:.3f}", f"{r.p_better:.2f}", r.verdict)
                 for r in sub.itertuples()]
         blocks.append(f"**{_NAMES[metric]}** ({'higher' if DIRECTIONS[metric] > 0 else 'lower'} is better)\n\n"
                       + table(head, body))
-    return "\n\n".join(blocks) + "\n\n" + RULE + "\n"
+    return "\n\n".join(blocks) + "\n\n" + RULE + ("\n\n" + ONE_SEED if _one_seed(df) else "") + "\n"
 
 
 def write(df: pd.DataFrame, out_dir: str | os.PathLike) -> tuple[Path, Path]:
@@ -152,7 +187,10 @@ def summary_text(df: pd.DataFrame) -> str:
                      "95 % CI, P(A better)")
         w_a, w_b = max(map(len, sub.system_a)), max(map(len, sub.system_b))
         lines += [f"  {r.system_a:<{w_a}}  vs {r.system_b:<{w_b}}  T={r.duration_s:<4g} {_num(r.diff):>8}  "
-                  f"[{_num(r.ci_lo)}, {_num(r.ci_hi)}]  P={r.p_better:.2f}  {r.verdict}" for r in sub.itertuples()]
+                  f"{_ci(r)}  P={r.p_better:.2f}  {r.verdict}" for r in sub.itertuples()]
+    if _one_seed(df):
+        lines.append(ONE_SEED)
+    lines.append("P(A better): a random seed of A against a random seed of B, ties counting half.")
     return "\n".join(lines)
 
 

@@ -651,13 +651,15 @@ COMPARE = Table(
         "mean_b": "float64",
         "diff": "float64",  # mean_a - mean_b
         **VERDICT_COLUMNS,
+        "ci_lo_within_seed": "float64",  # A has one learned seed: the CI with it held fixed (episodes resampled)
+        "ci_hi_within_seed": "float64",
         "p_better": "float64",  # P(a seed of A beats a seed of B in the metric's better direction), ties 1/2
         "verdict": "string",  # Better | Worse | Inconclusive: the REPORT's rule (Welch CI excludes 0) in that direction
         "verdict_bootstrap": "string",  # the earlier rule's words (bootstrap CI boot_lo, boot_hi excludes 0)
     },
     ("system_a", "run", "system_b", "metric", "duration_s"),
     "One row per (compared system, committed system, metric, T): A - B, its CI, P(A better), verdict.",
-    optional=VERDICT_NAN,
+    optional=(*VERDICT_NAN, "ci_lo_within_seed", "ci_hi_within_seed"),  # within_seed: NaN unless A has one learned seed
 )
 
 FINDINGS_VALIDITY = Table(
