@@ -1,7 +1,7 @@
 """The measured tables, from the tidy test and training tables: per-seed test scores with their episode replicates
 (:class:`SystemScores`, :func:`test_term`), the convergence table, which systems respect (1b) (:func:`goal_reach`),
 the optimality gap to the planner, the descriptive tables of the REPORT (:func:`measure`), the spread over seeds,
-and the collapse rule (:func:`collapsed_seeds`).  Estimators: :mod:`risjam.stats.statistics`.
+and the collapse rules (:func:`collapsed_seeds` on the training table, :func:`frozen_flights` on the test flights).  Estimators: :mod:`risjam.stats.statistics`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from risjam.stats.statistics import (BOOT_SEED, COLLAPSE_COLUMN, COLLAPSE_SATURATION, COLLAPSE_WINDOW, N_BOOT, Term,
+from risjam.stats.statistics import (BOOT_SEED, COLLAPSE_COLUMN, COLLAPSE_SATURATION, COLLAPSE_WINDOW, FROZEN_ACCEL_MPS2,
+                                     FROZEN_SHARE, IDENTICAL_M, N_BOOT, Term, at_duration,
                                      bootstrap_side, contrast_stats, convergence_stats, episode_counts, is_learned,
                                      ols_slope, percentile_ci, spearman, system_label)
 from risjam.storage.schema import TRAIN
@@ -277,3 +278,45 @@ def collapsed_seeds(train: pd.DataFrame, window: int = COLLAPSE_WINDOW,
         rows.append({"algo": algo, "n_elements": int(n), "seed": int(seed), "episodes": len(last),
                      "last_saturation": value, "collapsed": bool(value >= threshold)})
     return pd.DataFrame(rows, columns=["algo", "n_elements", "seed", "episodes", "last_saturation", "collapsed"])
+
+
+def frozen_flights(steps: pd.DataFrame, duration_s: float = T_NOMINAL) -> pd.DataFrame:
+    """Name the learned seeds whose policy no longer steers: the test-time collapse rule (``collapse.csv``).
+
+    A collapsed actor asks for saturated accelerations that (1e) V_min <= ||V|| or (1f) the pitch bound would break;
+    the mobility model then scales the request to s = 0 (``sim.mobility``), so the UAV flies on at constant velocity
+    and the policy's output has no effect on the flight.  Such flights are read off the trajectory alone: a slot is
+    frozen when the applied acceleration, the second difference of the positions over delta^2, is below
+    :data:`FROZEN_ACCEL_MPS2` on every axis; ``frozen_share`` is the fraction of frozen slots over the trajectory
+    episodes at T (nominal jammer), and a seed is ``collapsed`` when it is >= :data:`FROZEN_SHARE`.  Seeds frozen
+    into the same state fly the same flight: ``identical_to`` lists the other (system, seed) whose first trajectory
+    episode agrees with this one's to :data:`IDENTICAL_M` at every slot.  Non-learned systems are left out.
+    """
+    at = at_duration(steps[steps["nominal"].to_numpy(bool)], duration_s)
+    flights, rows = {}, []
+    for (algo, n, seed), g in at.groupby(["algo", "n_elements", "seed"], sort=True):
+        if not is_learned(str(algo)):
+            continue
+        shares, first = [], None
+        for _, h in g.groupby("episode", sort=True):
+            h = h.sort_values("t")
+            t = h["t"].to_numpy(float)
+            q = h[["x", "y", "z"]].to_numpy(float)
+            delta = float(np.median(np.diff(t)))
+            acc = np.diff(q, n=2, axis=0) / delta ** 2
+            shares.append(float(np.mean(np.abs(acc).max(axis=1) < FROZEN_ACCEL_MPS2)))
+            first = q if first is None else first
+        key = (str(algo), int(n), int(seed))
+        flights[key] = first
+        rows.append({"algo": key[0], "n_elements": key[1], "seed": key[2], "duration_s": float(duration_s),
+                     "episodes": len(shares), "frozen_share": float(np.mean(shares)),
+                     "collapsed": bool(np.mean(shares) >= FROZEN_SHARE)})
+    for r in rows:
+        me = flights[(r["algo"], r["n_elements"], r["seed"])]
+        same = [f"{system_label(a, n)} seed {s}" for (a, n, s), q in flights.items()
+                if (a, n, s) != (r["algo"], r["n_elements"], r["seed"]) and q.shape == me.shape
+                and float(np.abs(q - me).max()) < IDENTICAL_M]
+        r["identical_to"] = "; ".join(same)
+    from risjam.storage.schema import COLLAPSE
+
+    return pd.DataFrame(rows, columns=list(COLLAPSE.columns))

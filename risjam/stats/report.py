@@ -191,7 +191,31 @@ def all_tables(results: str | Path, n_boot: int = N_BOOT) -> dict[str, object]:
     tables["standoff"] = standoff_of(results)
     tables.update(validity_tables(results, tables, n_boot))
     tables["ris_proximity"] = proximity(results)
+    tables["collapse"] = collapse_of(results)
     return tables
+
+
+def collapse_of(results: str | Path) -> pd.DataFrame | None:
+    """The test-time collapse rule (``measures.frozen_flights``) on the gathered trajectories; None without them."""
+    from risjam.stats.measures import frozen_flights
+    from risjam.storage.gather import gathered_table
+
+    steps = gathered_table(Path(results), "test_steps")
+    return None if steps is None else frozen_flights(steps)
+
+
+def collapse_markdown(df: pd.DataFrame | None) -> str:
+    """The collapsed seeds of ``collapse.csv`` ("" when absent)."""
+    if df is None or df.empty:
+        return ""
+    rows = [[system_label(r.algo, r.n_elements), r.seed, f"{r.frozen_share:.2f}", r.identical_to or "–"]
+            for r in df[df.collapsed].itertuples(index=False)]
+    return (f"\n### Collapsed policies: flights the policy no longer steers (T = {df.duration_s.iloc[0]:g} s)\n\n"
+            f"{int(df.collapsed.sum())} of {len(df)} learned seeds fly at constant velocity (applied acceleration "
+            "< 1e-3 m/s² on every axis) in at least half of their slots: their saturated requests would break "
+            "V_min or the pitch bound, so the mobility model applies none of them. Every other seed's frozen share "
+            f"is at most {df[~df.collapsed].frozen_share.max():.2f}. Every row: collapse.csv.\n\n"
+            + table(["system", "seed", "frozen share", "identical flight to (1e-3 m)"], rows) + "\n")
 
 
 def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = N_BOOT,
@@ -201,7 +225,7 @@ def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = 
     ris_proximity.csv and claims.md; with ``report``, also rewrite that report's generated section
     (:func:`splice_report`) from the same tables."""
     from risjam.storage.atomic import atomic_write_text
-    from risjam.storage.schema import (CALIBRATION, CLAIMS, CONVERGENCE, FINDINGS_TABLES, FINDINGS_VALIDITY,
+    from risjam.storage.schema import (CALIBRATION, CLAIMS, COLLAPSE, CONVERGENCE, FINDINGS_TABLES, FINDINGS_VALIDITY,
                                        GOAL_REACH, OPTIMALITY_GAP, RIS_PROXIMITY, VALIDITY_CLAIMS, write_table)
 
     results = Path(results)
@@ -211,7 +235,7 @@ def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = 
     schemas = {"claims": CLAIMS, "goal_reach": GOAL_REACH, "optimality_gap": OPTIMALITY_GAP,
                "convergence": CONVERGENCE, "calibration": CALIBRATION, **{name: FINDINGS_TABLES[name] for name in findings},
                "findings_validity": FINDINGS_VALIDITY, "validity_claims": VALIDITY_CLAIMS,
-               "ris_proximity": RIS_PROXIMITY}
+               "ris_proximity": RIS_PROXIMITY, "collapse": COLLAPSE}
     paths = {}
     for name, schema in schemas.items():  # the beyond findings only for the experiments that were run
         df = findings[name] if name in findings else tables[name]
@@ -243,7 +267,7 @@ def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, ob
     beyond += validity_markdown(tables.get("findings_validity"), tables.get("validity_claims"))
     return (verdicts + "\n## Beyond the paper\n\n" + beyond
             + "\n## Measured tables\n\n" + to_markdown(measure(results))
-            + proximity_markdown(tables.get("ris_proximity")))
+            + proximity_markdown(tables.get("ris_proximity")) + collapse_markdown(tables.get("collapse")))
 
 
 def standoff_of(results: str | Path) -> pd.DataFrame | None:

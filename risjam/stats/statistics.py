@@ -28,6 +28,11 @@ CI_LEVEL = 0.95
 #: the collapse rule of ``measures.collapsed_seeds``: mean ``accel_saturation`` (train.csv: the fraction of the
 #: episode's (slot, acceleration component) with |mu(s)| >= 0.99) over a seed's last 100 episodes >= 0.5
 COLLAPSE_COLUMN, COLLAPSE_WINDOW, COLLAPSE_SATURATION = "accel_saturation", 100, 0.5
+#: the test-time collapse rule of ``measures.frozen_flights``: a slot is *frozen* when the applied acceleration
+#: (second difference of the positions over delta^2) is below FROZEN_ACCEL_MPS2 on every axis; a seed is collapsed
+#: when at least FROZEN_SHARE of its trajectory episodes' slots are frozen.  Flights are *identical* when their
+#: positions agree to IDENTICAL_M at every slot.
+FROZEN_ACCEL_MPS2, FROZEN_SHARE, IDENTICAL_M = 1e-3, 0.5, 1e-3
 #: the CSI-free systems (Fig. 12's horizontal references, the findings' CSI crossover): they need no CSI of the
 #: jammer's links (TD3 learns the phases from the SINR; the co-phased straight flight aligns the BS path only)
 CSI_FREE_ALGOS = ("td3", "straight-cophase")

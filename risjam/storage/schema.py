@@ -479,6 +479,22 @@ CALIBRATION = Table(
     "The verdict rule's false-positive rate on A/A nulls fitted to the test episodes (risjam.stats.calibration).",
 )
 
+COLLAPSE = Table(
+    "collapse",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",
+        "duration_s": "float64",  # the mission duration T of the flights read
+        "episodes": "int64",  # trajectory episodes read (test/steps.csv)
+        "frozen_share": "float64",  # fraction of slots whose applied acceleration is < 1e-3 m/s^2 on every axis
+        "collapsed": "bool",  # frozen_share >= 0.5: the policy's output no longer moves the UAV
+        "identical_to": "string",  # the other learned (system, seed) flying the same flight to 1e-3 m ("" if none)
+    },
+    ("algo", "n_elements", "seed"),
+    "The test-time collapse rule (risjam.stats.measures.frozen_flights): one row per learned system and seed.",
+)
+
 GOAL_REACH = Table(
     "goal_reach",
     {
