@@ -22,6 +22,7 @@ from risjam.storage.atomic import atomic_write_bytes
 from risjam.errors import RisjamError
 from risjam.figures.beyond import fig12, fig13, fig14, fig15
 from risjam.figures.data import landmark_jammer
+from risjam.figures.gap import fig17
 from risjam.figures.robustness import fig11
 from risjam.figures.style import close, is_user_system, system_style, to_bytes, user_systems
 from risjam.figures.testing import fig7, fig8, fig9, fig10
@@ -29,7 +30,7 @@ from risjam.figures.training import fig4, fig_saturation
 from risjam.figures.trajectory import fig5, fig6
 from risjam.figures.validity import fig16
 from risjam.storage.schema import (BEYOND_CSI, BEYOND_JAMMER_MOTION, BEYOND_PHASE_BITS, BEYOND_RIS_SIZE,
-                                   BEYOND_VALIDITY, LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN, Table)
+                                   BEYOND_VALIDITY, GAP_FLIGHTS, LANDMARKS, TEST_EPISODES, TEST_STEPS, TRAIN, Table)
 
 #: figure id -> (function, tables it reads, in argument order).
 #: Figs 7-10 also take the landmarks' jammer, when landmarks.csv exists, as the nominal position: with robustness
@@ -49,13 +50,14 @@ FIGURES: dict[str, tuple[Callable[..., Figure], tuple[Table, ...]]] = {
     "14": (fig14, (BEYOND_JAMMER_MOTION,)),
     "15": (fig15, (BEYOND_RIS_SIZE, TEST_EPISODES)),
     "16": (fig16, (BEYOND_VALIDITY, TEST_EPISODES)),
+    "17": (fig17, (GAP_FLIGHTS, LANDMARKS)),
     "saturation": (fig_saturation, (TRAIN,)),
 }
 #: diagnostic figures (not the paper's) -> (table, column): "all" draws them only where that column is recorded
 DIAGNOSTIC_FIGS = {"saturation": ("train", "accel_saturation")}  # the collapse rule's column
 #: figures of the beyond-the-paper experiments (``risjam beyond ...``): "all" draws them only where their own table
 #: (the first they read) exists in the results directory
-OPTIONAL_FIGS = ("12", "13", "14", "15", "16")
+OPTIONAL_FIGS = ("12", "13", "14", "15", "16", "17")
 FORMATS = ("pdf", "png")
 #: figures of a sweep directory (``sweep.csv``), not part of "all"
 SWEEP_FIGURES = ("sensitivity",)

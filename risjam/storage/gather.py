@@ -30,7 +30,7 @@ import pandas as pd
 
 from risjam.errors import RisjamError
 from risjam.storage.rundir import DONE, read_config
-from risjam.storage.schema import (BEYOND_TABLES, LANDMARKS, TABLES, TEST_EPISODES, TEST_STEPS, TRAIN, has_table, read_sweep,
+from risjam.storage.schema import (BEYOND_TABLES, DERIVED_TABLES, LANDMARKS, TABLES, TEST_EPISODES, TEST_STEPS, TRAIN, has_table, read_sweep,
                            read_table, write_table)
 
 SWEEP = "sweep"  # the key of a sweep.csv in a tables mapping (as in risjam.figures.render)
@@ -467,7 +467,7 @@ def read_results(results_dir: str | os.PathLike, names: Iterable[str] | None = N
     results_dir = Path(results_dir)
     wanted = None if names is None else set(names)
     out: dict[str, pd.DataFrame] = {}
-    for table in (*TABLES.values(), *BEYOND_TABLES.values()):
+    for table in (*TABLES.values(), *BEYOND_TABLES.values(), *DERIVED_TABLES.values()):
         path = results_dir / f"{table.name}.csv"  # or .csv.gz; train / test tables: gathered from the runs
         if (wanted is None or table.name in wanted) and table.name not in RUN_TABLES and has_table(path):
             out[table.name] = read_table(path, table)

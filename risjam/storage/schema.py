@@ -794,3 +794,56 @@ RETURNS = Table(
     ("algo", "n_elements", "seed", "duration_s", "reward", "gamma"),
     "Per system, seed, T and reward: the return from q_0 of the committed test trajectories (the learners' objective).",
 )
+
+# --- the gap to the optimum split into the reward's share and the learner's (risjam.stats.gap_split) ---
+GAP_SPLIT = Table(
+    "gap_split",
+    {
+        "model": "string",  # the scenario: paper (the default) | bounded (ris_min_distance_m, evm, noise_dbm bounded)
+        "algo": "string",  # a learned system (registry.LEARNED, with its -b<b> suffix)
+        "n_elements": "int64",
+        "duration_s": "float64",
+        "seeds": "int64",
+        "rate_plan_rate": "float64",  # mean rate of the rate-optimal plan (Baseline 3) on the test episodes, bit/s/Hz
+        "return_plan_rate": "float64",  # mean rate of the return-optimal plan on the same episodes
+        "reward_gap": "float64",  # return_plan_rate / rate_plan_rate: what the paper's reward asks for
+        "rate_plan_return": "float64",  # discounted return of eq-reward from q_0 (gamma 0.99) of the rate-optimal plan
+        # (NaN: its test flights are not recorded under the model)
+        "return_plan_return": "float64",  # the same of the return-optimal plan
+        "learner_return": "float64",  # mean over seeds of the learner's return (NaN: no test steps under the model)
+        "return_gap": "float64",  # mean over seeds of return(learner) / return(return-optimal plan)
+        "return_gap_min": "float64",  # smallest / largest per-seed value
+        "return_gap_max": "float64",
+        "learner_rate": "float64",  # mean over seeds of the learner's mean rate on the test episodes
+        "rate_gap": "float64",  # mean over seeds of rate(learner) / rate(return-optimal plan): the learner's share
+        "rate_gap_min": "float64",
+        "rate_gap_max": "float64",
+        "rate_vs_rate_plan": "float64",  # learner_rate / rate_plan_rate = reward_gap x (learner_rate / return_plan_rate)
+    },
+    ("model", "algo", "n_elements", "duration_s"),
+    "Per model, learned system and T: the gap to the rate-optimal plan split into the reward's share (the "
+    "return-optimal plan's rate over the rate-optimal plan's) and the learner's (its return and rate over the "
+    "return-optimal plan's).",
+    optional=("rate_plan_return", "learner_return", "return_gap", "return_gap_min", "return_gap_max"),
+)
+
+GAP_FLIGHTS = Table(
+    "gap_flights",
+    {
+        "flight": "string",  # rate-plan | return-plan | learner
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",
+        "duration_s": "float64",
+        "episode": "int64",  # the test episode (fading key) of the trajectory
+        "t": "float64",
+        "x": "float64",
+        "y": "float64",
+        "z": "float64",
+    },
+    ("flight", "t"),
+    "The flights of the gap split's figure (Fig 17): both plans' and one learner's, slot by slot, at the paper's "
+    "model.",
+)
+#: tables derived from the committed results (not written by reproduce-all), read by name like the beyond tables
+DERIVED_TABLES = {t.name: t for t in (GAP_SPLIT, GAP_FLIGHTS)}

@@ -72,6 +72,18 @@ Destination.  (1b) is a hard constraint (penalised, then checked on replay) when
 (minimise ||q_T - q_F|| under the other constraints) reaches it; for a T too short to reach q_F (T = 5, 10 s here)
 the plan keeps ||q_T - q_F|| <= d_min + ``goal_slack_m`` instead and records ``reachable = False``.
 
+Objective "return" (``--hp objective=return``; issue #30).  The learners do not maximise (P1): they maximise the
+discounted return of eq-reward from q_0, Σ_t γ^{t-1} (R_U^t + ζ (d_{t-1} - d_t)) at γ = 0.99 (``gamma``), whose
+shaping hides a per-slot penalty ζ (1 - γ) d_t.  With ``objective = "return"`` the planner maximises that return
+instead (:meth:`Model.mission_return`: the surrogate rate above in ``batch.slot_reward``, the one reward definition,
+averaged over the K draws), under the same (1a), (1c)-(1f), floor, stand-offs and phase model but without (1b) (the
+learners have none); ``objective`` and ``objective_dinkelbach`` of the plan are then returns.  Its starts add
+``learned``: the committed learned flight of the largest return (of results directory ``learned_from``, chosen and
+reconstructed by ``untrained.learned_start``), because the problem has many local optima; its accelerations are
+reconstructed from its positions (:func:`accelerations_from_positions`, exact up to the CSV's rounding) rather than
+its positions taken as a start, since the decision variables are accelerations and the replay through
+``mobility.step`` then keeps the start feasible.  A plan or run recorded without ``objective`` is a "rate" plan.
+
 Replay.  The plan stored is the acceleration schedule *applied* by ``mobility.step`` when the optimised requests are
 flown from q_0 (identical to the requests whenever the margins held, which ``scaled_slots`` counts); so the replay
 through BatchSim reproduces the planned positions (float32 actions: < 1e-5 m) and satisfies (1a)-(1f) and the floor
@@ -99,15 +111,22 @@ import numpy as np
 from risjam.errors import RisjamError, did_you_mean
 from risjam.scenario import Scenario
 from risjam.sim import mobility
-from risjam.systems.planner_solver import Model, solve
+from risjam.systems.planner_solver import Model, discounted_return, solve
 
 ALGO = "baseline3"
 STARTS = ("straight", "via-bs", "via-ris")
+#: the start of the best committed learned flight (objective "return"; its schedule comes from the caller,
+#: ``untrained.learned_start``, which reads it from the committed test steps of ``learned_from``)
+LEARNED_START = "learned"
+OBJECTIVES = ("rate", "return")
+PAPER_GAMMA = 0.99  # the learners' discount (Table II)
 #: a RIS stand-off (``ris_standoff_m``) that keeps the plan out of the deep-null and near-field zone (module docstring)
 FAR_FIELD_STANDOFF_M = 10.0
 #: settings added after plans were first recorded, with the value those plans were made with: recorded (to_dict)
 #: only when set otherwise, so every earlier plan cache and config.json still matches its settings
-_LATER_SETTINGS = {"ris_standoff_m": 0.0}
+_LATER_SETTINGS = {"ris_standoff_m": 0.0, "objective": "rate", "gamma": PAPER_GAMMA, "learned_from": "results"}
+#: settings of the "return" objective (and of the learned start): always recorded when they are in use
+_RETURN_SETTINGS = ("gamma",)
 
 
 @dataclass(frozen=True)
@@ -134,12 +153,17 @@ class PlannerConfig:
     standoff_m: float = 1.0  # keep ||q_t - q_X|| >= this for X = BS, jammer, RIS (0: off; see the module docstring)
     ris_standoff_m: float = FAR_FIELD_STANDOFF_M  # keep ||q_t - q_R|| >= max(standoff_m, this) at every slot
     evaluate_dinkelbach: bool = True  # score the chosen plan with Dinkelbach phases on the K planning draws
+    objective: str = "rate"  # "rate": (P1)'s mean rate with (1b); "return": the learners' return, no (1b)
+    gamma: float = PAPER_GAMMA  # "return": the discount γ of the return (the learners')
+    learned_from: str = "results"  # start "learned": the results directory of the committed flights (relative path)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["starts"] = list(self.starts)
+        keep = {"learned_from"} if LEARNED_START in self.starts else set()
+        keep |= set(_RETURN_SETTINGS) if self.objective == "return" else set()
         for key, legacy in _LATER_SETTINGS.items():
-            if d[key] == legacy:
+            if d[key] == legacy and key not in keep:
                 del d[key]
         return d
 
@@ -156,7 +180,8 @@ def recorded_planner_config(record: Mapping[str, Any]) -> PlannerConfig:
 
 
 def planner_config(overrides: Mapping[str, Any] | None = None, base: PlannerConfig | None = None) -> PlannerConfig:
-    """A validated PlannerConfig from ``key=value`` overrides (strings parsed to the field's type)."""
+    """A validated PlannerConfig from ``key=value`` overrides (strings parsed to the field's type).  ``objective =
+    return`` without ``starts`` among the overrides adds the start ``learned`` to the base's starts."""
     base = base or PlannerConfig()
     kinds = {f.name: type(getattr(base, f.name)) for f in fields(base)}
     values: dict[str, Any] = {}
@@ -184,10 +209,19 @@ def planner_config(overrides: Mapping[str, Any] | None = None, base: PlannerConf
         except (TypeError, ValueError):
             raise RisjamError(f"planner setting {key!r}: expected {kind.__name__}, got {raw!r}") from None
         values[key] = value
+    if values.get("objective") == "return" and "starts" not in values and LEARNED_START not in base.starts:
+        values["starts"] = (*base.starts, LEARNED_START)
     cfg = PlannerConfig(**{**asdict(base), **values})
-    bad = [s for s in cfg.starts if s not in STARTS]
+    if cfg.objective not in OBJECTIVES:
+        raise RisjamError(f"planner setting 'objective': choose {' or '.join(OBJECTIVES)} (got {cfg.objective!r})")
+    if not 0.0 < cfg.gamma <= 1.0:
+        raise RisjamError(f"planner setting 'gamma' must lie in (0, 1] (got {cfg.gamma})")
+    if LEARNED_START in cfg.starts and not cfg.learned_from:
+        raise RisjamError("planner setting 'learned_from': the start 'learned' needs a results directory")
+    bad = [s for s in cfg.starts if s not in (*STARTS, LEARNED_START)]
     if bad or not cfg.starts:
-        raise RisjamError(f"planner setting 'starts': choose from {', '.join(STARTS)} (got {list(cfg.starts)})")
+        raise RisjamError(f"planner setting 'starts': choose from {', '.join((*STARTS, LEARNED_START))} "
+                          f"(got {list(cfg.starts)})")
     if cfg.method not in ("lbfgs", "newton"):
         raise RisjamError(f"planner setting 'method': choose lbfgs or newton (got {cfg.method!r})")
     if cfg.draws < 1 or cfg.max_iter < 1 or cfg.rounds < 1:
@@ -389,17 +423,34 @@ def _upgraded_record(record: dict[str, Any]) -> dict[str, Any]:
     return {**{k: v for k, v in LEGACY_VALUES.items() if k not in record}, **record}
 
 
-def plan(sc: Scenario, cfg: PlannerConfig | None = None, log: Callable[[str], None] | None = None) -> Plan:
-    """Plan the mission of scenario ``sc`` (its T_w slots of δ): the best of the starts, scored (module docstring)."""
+def plan(sc: Scenario, cfg: PlannerConfig | None = None, log: Callable[[str], None] | None = None,
+         learned: tuple[np.ndarray, Mapping[str, Any]] | None = None) -> Plan:
+    """Plan the mission of scenario ``sc`` (its T_w slots of δ): the best of the starts, scored (module docstring).
+
+    ``learned``: the start ``learned`` (when in ``cfg.starts``): its requested accelerations (T_w, 3) and what it is
+    (recorded in the plan's ``starts``), e.g. from ``untrained.learned_start``.  With ``cfg.objective = "return"``
+    the plan maximises the learners' objective (:meth:`Model.mission_return`) without (1b), and ``objective`` /
+    ``objective_dinkelbach`` are returns instead of mean rates."""
     cfg = cfg or PlannerConfig()
     say = log or (lambda s: None)
     t0 = time.perf_counter()
     keys = planning_keys(cfg)
     model = Model(sc, planning_draws(sc, keys), cfg)
     radius = sc.goal_radius_m - cfg.margin_goal_m
-    starts = {name: start_schedule(sc, name, radius) for name in cfg.starts}
+    by_return = cfg.objective == "return"
+    if LEARNED_START in cfg.starts and learned is None:
+        raise RisjamError("planner start 'learned' needs the committed learned flight (untrained.learned_start)")
+    starts = {name: start_schedule(sc, name, radius) for name in cfg.starts if name != LEARNED_START}
+    if LEARNED_START in cfg.starts:
+        a_l = np.clip(np.asarray(learned[0], dtype=np.float64), -sc.a_max, sc.a_max)
+        if a_l.shape != (sc.n_steps, 3):
+            raise RisjamError(f"learned start: {a_l.shape} accelerations, expected {(sc.n_steps, 3)}")
+        q_l, _, a_l = replay_mobility(sc, a_l)
+        starts[LEARNED_START] = (a_l, float(np.linalg.norm(q_l[-1] - sc.q_goal)))
     reachable = any(d <= radius for _, d in starts.values())
-    if not reachable:  # phase 1: the closest reachable final distance under the other constraints
+    if by_return:  # no (1b): the learners have none
+        radius = None
+    elif not reachable:  # phase 1: the closest reachable final distance under the other constraints
         a_s, _ = start_schedule(sc, "straight", radius)
         p1 = solve(model, a_s, None, cfg, "phase-1", objective="distance")
         d_min = -p1.objective
@@ -409,10 +460,12 @@ def plan(sc: Scenario, cfg: PlannerConfig | None = None, log: Callable[[str], No
         starts["straight"] = (p1.requested, d_min)
         say(f"T={sc.horizon_s:g}s: phase 1 closest final distance {d_min:.2f} m ({p1.seconds:.1f} s)")
     solves = []
+    what = "return" if by_return else "mean rate"
     for name, (a0, _) in starts.items():
-        s = solve(model, a0, radius, cfg, name)
-        say(f"T={sc.horizon_s:g}s start {name}: surrogate mean rate {s.history[0][1]:.3f} -> {s.objective:.3f} "
-            f"bit/s/Hz, violation {s.violation:.1e}, {len(s.history) - 1} it, {s.seconds:.1f} s")
+        s = solve(model, a0, radius, cfg, name, objective=cfg.objective)
+        say(f"T={sc.horizon_s:g}s start {name}: surrogate {what} {s.history[0][1]:.3f} -> {s.objective:.3f}"
+            f"{'' if by_return else ' bit/s/Hz'}, violation {s.violation:.1e}, {len(s.history) - 1} it, "
+            f"{s.seconds:.1f} s")
         solves.append(s)
     feasible = [s for s in solves if s.violation <= cfg.feas_tol] or solves
     best = max(feasible, key=lambda s: s.objective)
@@ -424,20 +477,48 @@ def plan(sc: Scenario, cfg: PlannerConfig | None = None, log: Callable[[str], No
         from risjam.systems.dinkelbach import dinkelbach_solver  # Baseline 3 flies Dinkelbach's phases (registry)
 
         t1 = time.perf_counter()
-        obj_dk = float(fly(sc, applied, keys, dinkelbach_solver(sc))["rate"].mean())
+        flown = fly(sc, applied, keys, dinkelbach_solver(sc))
+        obj_dk = float((discounted_return(flown["rate"], flown["position"], sc, cfg.gamma) if by_return
+                        else flown["rate"]).mean())
         sec_dk = time.perf_counter() - t1
     elif cfg.evaluate_dinkelbach:
         obj_dk = best.objective  # no RIS: the surrogate is the exact rate
     final = float(np.linalg.norm(q[-1] - sc.q_goal))
+    info = {s.name: {"objective": s.objective, "violation": s.violation, "seconds": s.seconds,
+                     "converged": s.converged, "iterations": len(s.history) - 1} for s in solves}
+    if LEARNED_START in info:
+        info[LEARNED_START].update({"start_objective": float(history_start(solves, LEARNED_START)),
+                                    **{k: v for k, v in dict(learned[1]).items()}})
     return Plan(
         accelerations=applied, positions=q, start=best.name, objective=best.objective, objective_dinkelbach=obj_dk,
-        final_distance=final, goal_radius=float(radius), reachable=bool(reachable), scaled_slots=scaled,
-        seconds=seconds, seconds_dinkelbach=sec_dk,
-        starts={s.name: {"objective": s.objective, "violation": s.violation, "seconds": s.seconds,
-                         "converged": s.converged, "iterations": len(s.history) - 1} for s in solves},
+        final_distance=final, goal_radius=float("inf") if radius is None else float(radius),
+        reachable=bool(reachable), scaled_slots=scaled, seconds=seconds, seconds_dinkelbach=sec_dk, starts=info,
         history={s.name: np.array(s.history, dtype=np.float64) for s in solves},
         scenario=sc.to_dict(), planner=cfg.to_dict(),
     )
+
+
+def history_start(solves: Sequence[Any], name: str) -> float:
+    """The surrogate objective of start ``name`` before its optimisation (its history's first row)."""
+    return next(s.history[0][1] for s in solves if s.name == name)
+
+
+def accelerations_from_positions(sc: Scenario, positions: np.ndarray) -> np.ndarray:
+    """The accelerations (T_w, 3) of a flight from q_0, V_0 through positions q_1..q_{T_w} (T_w, 3), inverting
+    (1a), (1c) slot by slot: A_t = 2 (q_t - q_{t-1} - δ V_{t-1}) / δ², V_t = V_{t-1} + δ A_t.  Exact for the
+    positions of a flight of the mobility model; a position error ε gives A errors ~ ε/δ² (CSV positions to 1e-7 m:
+    < 1e-4 m/s²)."""
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.shape != (sc.n_steps, 3):
+        raise RisjamError(f"flight of {positions.shape} positions, expected {(sc.n_steps, 3)}")
+    d = sc.delta
+    q, v = sc.q_start.astype(np.float64), sc.v_start.astype(np.float64)
+    acc = np.zeros_like(positions)
+    for t in range(len(positions)):
+        acc[t] = 2.0 * (positions[t] - q - d * v) / d**2
+        v = v + d * acc[t]
+        q = positions[t]
+    return acc
 
 
 # ---------------------------------------------------------------------------------------------------------------------

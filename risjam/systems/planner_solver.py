@@ -19,6 +19,7 @@ import numpy as np
 
 from risjam.scenario import Scenario
 from risjam.sim import channels as ch
+from risjam.sim.batch import PAPER_REWARD, slot_reward
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -100,6 +101,13 @@ class Model:
         gamma = ch.sinr_from_powers(self.snr_bs * sig**2, self.snr_jam * jam**2, 1.0, sc.evm)
         return torch.log2(1.0 + gamma)
 
+    # --- the learners' objective: the discounted return of eq-reward from q_0 ---
+    def mission_return(self, q):
+        """Surrogate return J = (1/K) Σ_k Σ_{t=1}^{T_w} γ^{t-1} r_{k,t} from q_0, r the paper's eq-reward
+        R̄_U^t + ζ (d_{t-1} - d_t) (``batch.slot_reward`` itself, on the surrogate rate), γ = ``cfg.gamma``."""
+        torch, sc = self.torch, self.sc
+        return discounted_return(self.rates(q), q, sc, self.cfg.gamma, torch).mean()
+
     # --- constraints ---
     def floor_need(self, v):
         """``mobility.descent_margin`` in torch, made continuous: its slot constant A_max δ²/2 also when not descending
@@ -128,6 +136,24 @@ class Model:
             goal = torch.tensor(sc.q_goal, dtype=torch.float64)
             parts.append((torch.linalg.norm(q[-1] - goal) - goal_radius).reshape(1))
         return torch.cat(parts)
+
+
+def discounted_return(rate, q, sc: Scenario, gamma: float, xp=np):
+    """Σ_{t=1}^{T_w} γ^{t-1} r_t from q_0 of eq-reward r_t = R_U^t + ζ (d_{t-1} - d_t) (``batch.slot_reward``, the
+    paper's reward): rate (..., T_w) and positions q_1..q_{T_w} (..., T_w, 3) -> (...,); numpy (``xp = np``) or torch
+    (``xp = torch``: differentiable).  d_t = ||q_t - q_F||, d_0 = ||q_0 - q_F||."""
+    if xp is np:
+        d = np.linalg.norm(np.asarray(q, dtype=np.float64) - sc.q_goal, axis=-1)
+        d_prev = np.concatenate([np.full(d.shape[:-1] + (1,), float(np.linalg.norm(sc.q_start - sc.q_goal))),
+                                 d[..., :-1]], axis=-1)
+        weights = gamma ** np.arange(d.shape[-1], dtype=np.float64)
+    else:
+        goal = xp.tensor(sc.q_goal, dtype=xp.float64)
+        d = xp.linalg.norm(q - goal, dim=-1)
+        d0 = xp.linalg.norm(xp.tensor(sc.q_start - sc.q_goal, dtype=xp.float64)).reshape(1)
+        d_prev = xp.cat([d0, d[:-1]])
+        weights = gamma ** xp.arange(d.shape[-1], dtype=xp.float64)
+    return (slot_reward(rate, d_prev, d, sc.zeta, PAPER_REWARD) * weights).sum(-1)
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -197,7 +223,9 @@ class HessianMap:
 
 def solve(model: Model, a0: np.ndarray, goal_radius: float | None, cfg: Any, name: str = "",
           objective: str = "rate") -> Solve:
-    """Maximise the surrogate mean rate (``objective="rate"``) or -||q_T - q_F|| (``"distance"``, phase 1) from a0.
+    """Maximise the surrogate mean rate (``objective="rate"``), the surrogate return of eq-reward (``"return"``,
+    :meth:`Model.mission_return`; its merit weight is 1/T_w, so a slot's reward weighs like its rate under "rate")
+    or -||q_T - q_F|| (``"distance"``, phase 1) from a0.
 
     Augmented-Lagrangian rounds; each round minimises the merit φ(A) = -J + PHR penalty over the box (1d), with
     L-BFGS-B (``cfg.method = "lbfgs"``, at most ``max_iter`` iterations) or (``"newton"``) a projected Newton method
@@ -223,13 +251,22 @@ def solve(model: Model, a0: np.ndarray, goal_radius: float | None, cfg: Any, nam
     lo, hi = -sc.a_max, sc.a_max
     t64 = torch.float64
 
+    if objective not in ("rate", "return", "distance"):
+        raise ValueError(f"unknown objective {objective!r}")
+    weight = cfg.objective_scale / (n if objective == "return" else 1)
+
     def objective_and_g(q, v):
-        j = model.rates(q).mean() if objective == "rate" else -torch.linalg.norm(q[-1] - goal)
+        if objective == "rate":
+            j = model.rates(q).mean()
+        elif objective == "return":
+            j = model.mission_return(q)
+        else:
+            j = -torch.linalg.norm(q[-1] - goal)
         return j, model.constraints(q, v, goal_radius)
 
     def merit_y(q, v, lam, mu):
         j, g = objective_and_g(q, v)
-        return -cfg.objective_scale * j + (torch.relu(lam + mu * g) ** 2 - lam**2).sum() / (2 * mu), j, g
+        return -weight * j + (torch.relu(lam + mu * g) ** 2 - lam**2).sum() / (2 * mu), j, g
 
     def evaluate(a, lam, mu, second: bool = False):
         """merit, J, max violation, g (constraints) and, if ``second``, the gradient (n, 3) and Hessian (3n, 3n)."""

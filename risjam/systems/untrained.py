@@ -85,15 +85,88 @@ def cached_plan(sc: Scenario, run_dir: Path, cfg=None, log: Log | None = None):
     config = _read_run_config(run_dir)
     if cfg is None:
         cfg = recorded_planner_config(config.get("planner", {}))
+    from risjam.systems.planner import LEARNED_START
+
     sc = planning_scenario(sc)
     path = plan_path(run_dir, sc, config.get("scenario", {}).get("q_jammer"))
     if path.is_file():
         p = load_plan(path)
         if p.scenario == sc.to_dict() and p.planner == cfg.to_dict():
             return p
-    p = plan(sc, cfg, log)
+    learned = learned_start(sc, cfg.learned_from, cfg.gamma) if LEARNED_START in cfg.starts else None
+    p = plan(sc, cfg, log, learned=learned)
     atomic_write_bytes(path, p.to_bytes())
     return p
+
+
+#: scenario keys a committed flight must share with the planned mission to be its start (the geometry, the
+#: mobility model and ζ; the replay check in :func:`learned_start` catches the rest)
+_FLIGHT_KEYS = ("q_start", "q_goal", "v_min", "v_max", "a_max", "pitch_max_deg", "v_start_speed", "v_start_heading",
+                "z_min_m", "zeta", "start_jitter_m", "test_slots")
+
+
+def learned_flights(sc: Scenario, results: str | Path, gamma: float) -> "pd.DataFrame":
+    """Every committed learned flight (systems ``registry.LEARNED``) of ``results`` (its ``gathered.json``, else
+    every run beneath it) at the mission's T and the nominal jammer: one row per (run, seed, episode) with its
+    return of eq-reward from q_0 (``planner_solver.discounted_return``, γ = ``gamma``) and, in ``positions``, its
+    q_1..q_{T_w} (T_w, 3).  Runs whose scenario differs from ``sc`` in :data:`_FLIGHT_KEYS` are left out."""
+    import pandas as pd
+
+    from risjam.scenario import scenario_from_record
+    from risjam.storage.gather import gather, indexed_runs, tables
+    from risjam.systems.planner_solver import discounted_return
+    from risjam.systems.registry import LEARNED
+
+    results = Path(results)
+    if not results.is_dir():
+        raise RisjamError(f"planner start 'learned': no results directory {results} (--hp learned_from=DIR)")
+    runs = indexed_runs(results)
+    runs = [r for r in (gather([results]) if runs is None else runs)
+            if r.test_dir is not None and r.config.get("algo") in LEARNED]
+    want = sc.to_dict()
+    rows = []
+    for run in runs:
+        trained = scenario_from_record(run.config["scenario"]).to_dict()
+        if any(trained.get(k) != want.get(k) for k in _FLIGHT_KEYS):
+            continue
+        steps = tables([run], names=("test_steps",))["test_steps"]
+        steps = steps[steps["nominal"].astype(bool) & np.isclose(steps["duration_s"], sc.horizon_s)]
+        for (algo, n, seed, ep), f in steps.groupby(["algo", "n_elements", "seed", "episode"], sort=True):
+            if len(f) != sc.n_steps:
+                continue
+            f = f.sort_values("t")
+            q = f[["x", "y", "z"]].to_numpy(float)
+            ret = float(discounted_return(f["rate"].to_numpy(float), q, sc, gamma))
+            rows.append({"run": run.path.name, "algo": algo, "n_elements": int(n), "seed": int(seed),
+                         "episode": int(ep), "episode_return": ret, "positions": q})
+    return pd.DataFrame(rows, columns=["run", "algo", "n_elements", "seed", "episode", "episode_return", "positions"])
+
+
+REPLAY_TOL_M = 0.05  # a learned start's replay against its committed positions (learned_start)
+
+
+def learned_start(sc: Scenario, results: str | Path, gamma: float) -> tuple[np.ndarray, dict[str, Any]]:
+    """The planner's start ``learned``: the committed learned flight of ``results`` with the largest return of
+    eq-reward (:func:`learned_flights`), as its accelerations reconstructed from its positions
+    (``planner.accelerations_from_positions``), and what it is (recorded in the plan).  Checked: their replay
+    through ``mobility.step`` reproduces the positions within :data:`REPLAY_TOL_M` (the CSV's 10 significant digits,
+    ~1e-7 m, pass undamped into the inverted velocities: 4 mm after 300 slots measured; a start needs no more)."""
+    from risjam.systems.planner import accelerations_from_positions, replay_mobility
+
+    flights = learned_flights(sc, results, gamma)
+    if flights.empty:
+        raise RisjamError(f"planner start 'learned': no committed learned flight at T = {sc.horizon_s:g} s in "
+                          f"{results} (--hp learned_from=DIR, or --hp starts without 'learned')")
+    best = flights.loc[flights["episode_return"].idxmax()]
+    acc = accelerations_from_positions(sc, best["positions"])
+    q, _, _ = replay_mobility(sc, np.clip(acc, -sc.a_max, sc.a_max))
+    err = float(np.abs(q - best["positions"]).max())
+    if err > REPLAY_TOL_M:
+        raise RisjamError(f"planner start 'learned': the flight of {best['run']} seed {best['seed']} does not replay "
+                          f"through the mobility model ({err:.2g} m off)")
+    info = {"flight": f"{best['algo']} N={best['n_elements']} seed {best['seed']} episode {best['episode']}",
+            "run": str(best["run"]), "committed_return": float(best["episode_return"]), "replay_error_m": err}
+    return acc, info
 
 
 def planner_run_dir(scenario: Scenario, out_dir: str | Path, durations_s: Sequence[float], cfg=None,
@@ -120,8 +193,9 @@ def planner_run_dir(scenario: Scenario, out_dir: str | Path, durations_s: Sequen
     for dur in durations_s:
         p = cached_plan(scenario_for_test(scenario, dur), run_dir, cfg, log)
         if log:
-            log(f"T={dur:g}s: start {p.start}, surrogate {p.objective:.3f}, Dinkelbach {p.objective_dinkelbach:.3f} "
-                f"bit/s/Hz, final distance {p.final_distance:.2f} m, planned in {p.seconds:.1f} s")
+            unit = " (return)" if cfg.objective == "return" else " bit/s/Hz"
+            log(f"T={dur:g}s: start {p.start}, surrogate {p.objective:.3f}, Dinkelbach {p.objective_dinkelbach:.3f}"
+                f"{unit}, final distance {p.final_distance:.2f} m, planned in {p.seconds:.1f} s")
     mark_complete(run_dir)
     return run_dir
 
