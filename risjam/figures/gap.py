@@ -36,7 +36,8 @@ def fig17(gap_flights: pd.DataFrame, landmarks: pd.DataFrame) -> Figure:
             if f.empty:
                 continue
             if name == "learner":
-                label = f"{system_style(f['algo'].iloc[0], int(f['n_elements'].iloc[0])).label}, seed {f['seed'].iloc[0]}"
+                who = system_style(f["algo"].iloc[0], int(f["n_elements"].iloc[0])).label
+                label = f"{who}, seed {f['seed'].iloc[0]}"
             ax.plot(f["x"], f["y"], color=color, ls=ls, lw=1.1, label=label)
         _landmarks(ax, landmarks, "xy")
         ax.set_xlabel("x (m)")

@@ -50,7 +50,7 @@ def _nominal_at(df: pd.DataFrame, duration_s: float) -> pd.DataFrame:
 
 
 def paper_returns(returns: pd.DataFrame, duration_s: float) -> pd.DataFrame:
-    """Rows of a ``RETURNS`` table at T = ``duration_s`` for the paper's reward at γ = 0.99 (the learners' objective)."""
+    """Rows of a ``RETURNS`` table at T = ``duration_s``: the paper's reward at γ = 0.99 (the learners' objective)."""
     r = returns[(returns["reward"] == "paper") & np.isclose(returns["gamma"], PAPER_GAMMA)
                 & np.isclose(returns["duration_s"], duration_s)]
     return r
@@ -188,7 +188,8 @@ def write(results: str | Path, duration_s: float = 30.0) -> list[Path]:
 
 def _main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m risjam.stats.gap_split", description=__doc__.split("\n")[0])
-    ap.add_argument("results", nargs="?", type=Path, default=Path("results"), help="results directory (default: results)")
+    ap.add_argument("results", nargs="?", type=Path, default=Path("results"),
+                    help="results directory (default: results)")
     ap.add_argument("--duration", type=float, default=30.0, help="mission duration T, s (default 30)")
     args = ap.parse_args(argv)
     try:

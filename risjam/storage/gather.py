@@ -30,8 +30,8 @@ import pandas as pd
 
 from risjam.errors import RisjamError
 from risjam.storage.rundir import DONE, read_config
-from risjam.storage.schema import (BEYOND_TABLES, DERIVED_TABLES, LANDMARKS, TABLES, TEST_EPISODES, TEST_STEPS, TRAIN, has_table, read_sweep,
-                           read_table, write_table)
+from risjam.storage.schema import (BEYOND_TABLES, DERIVED_TABLES, LANDMARKS, TABLES, TEST_EPISODES, TEST_STEPS, TRAIN,
+                                   has_table, read_sweep, read_table, write_table)
 
 SWEEP = "sweep"  # the key of a sweep.csv in a tables mapping (as in risjam.figures.render)
 

@@ -818,7 +818,7 @@ GAP_SPLIT = Table(
         "rate_gap": "float64",  # mean over seeds of rate(learner) / rate(return-optimal plan): the learner's share
         "rate_gap_min": "float64",
         "rate_gap_max": "float64",
-        "rate_vs_rate_plan": "float64",  # learner_rate / rate_plan_rate = reward_gap x (learner_rate / return_plan_rate)
+        "rate_vs_rate_plan": "float64",  # learner_rate / rate_plan_rate = reward_gap x learner_rate / return_plan_rate
     },
     ("model", "algo", "n_elements", "duration_s"),
     "Per model, learned system and T: the gap to the rate-optimal plan split into the reward's share (the "
