@@ -153,7 +153,7 @@ def test_cli_bad_objective_is_one_line(tmp_path: Path):
 # --- the committed results --------------------------------------------------------------------------------------------
 
 def committed_return_plan():
-    run = RESULTS / "runs" / "baseline3-return-N20"
+    run = RESULTS / "gap" / "baseline3-return-N20"
     if not (run / "test" / "DONE").is_file():
         pytest.fail(f"the return-optimal plan's run is not committed: {run}")
     return run
@@ -198,11 +198,11 @@ def test_gap_split_table_recomputed_from_the_raw_csvs():
     paper = split[split.model == "paper"].set_index(["algo", "n_elements"])
     assert set(paper.index) >= {("td3", 20), ("td3", 40), ("ddpg", 20), ("ddpg", 40), ("baseline1", 0),
                                 ("baseline2", 20)}
-    ep = lambda run: pd.read_csv(next((RESULTS / "runs" / run / "test").glob("episodes.csv*")))  # noqa: E731
-    rate_plan = ep("baseline3-N20").query("duration_s == 30").mean_rate.mean()
-    return_plan = ep("baseline3-return-N20").query("duration_s == 30").mean_rate.mean()
+    ep = lambda run: pd.read_csv(next((RESULTS / run / "test").glob("episodes.csv*")))  # noqa: E731
+    rate_plan = ep("runs/baseline3-N20").query("duration_s == 30").mean_rate.mean()
+    return_plan = ep("gap/baseline3-return-N20").query("duration_s == 30").mean_rate.mean()
     assert paper.reward_gap.to_numpy() == pytest.approx(return_plan / rate_plan, rel=1e-9)
-    td3 = ep("td3-N20").query("duration_s == 30 and jammer_x == -25 and jammer_y == -25")
+    td3 = ep("runs/td3-N20").query("duration_s == 30 and jammer_x == -25 and jammer_y == -25")
     per_seed = td3.groupby("seed").mean_rate.mean() / return_plan
     row = paper.loc[("td3", 20)]
     assert row.rate_gap == pytest.approx(per_seed.mean(), rel=1e-9)

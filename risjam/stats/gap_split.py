@@ -34,8 +34,8 @@ from risjam.storage.gather import gather, indexed_runs, tables
 from risjam.storage.schema import BEYOND_VALIDITY, GAP_FLIGHTS, GAP_SPLIT, RETURNS, read_table, validate, write_table
 
 RATE_PLAN = "runs/baseline3-N20"  # the committed rate-optimal plan, relative to the results directory
-RETURN_PLAN = "runs/baseline3-return-N20"  # the return-optimal plan (``risjam baseline planner --hp objective=return``)
-BOUNDED_RETURN_PLAN = "validity/baseline3-return-N20-all"  # the same under the bounded model
+RETURN_PLAN = "gap/baseline3-return-N20"  # the return-optimal plan (``risjam baseline planner --hp objective=return``)
+BOUNDED_RETURN_PLAN = "gap/baseline3-return-N20-all"  # the same under the bounded model
 BOUNDED_MODEL = "all"  # the beyond_validity model of every bound at once
 LEARNED = ("td3", "ddpg", "baseline1", "baseline2")  # registry.LEARNED (stats reads tables, not systems)
 FIGURE_LEARNER = ("td3", 20)  # the learner drawn in Fig 17 (its seed of the largest return)
@@ -162,17 +162,20 @@ def compute(results: str | Path, duration_s: float = 30.0, rate_plan: str | Path
 def compute_bounded(results: str | Path, duration_s: float = 30.0, return_plan: str | Path | None = None
                     ) -> pd.DataFrame:
     """The ``GAP_SPLIT`` rows under the bounded model (``beyond_validity`` model "all": ris_min_distance_m, evm,
-    noise_dbm bounded): the rate-optimal plan re-planned on it and the learners as committed (rates of
+    noise_dbm bounded): the better of Baseline 3's two plans under it (the committed plan flown there, or its re-plan
+    for it: both a local optimiser's lower bounds, as in ``findings_validity``) and the learners as committed (rates of
     ``beyond_validity.csv``), the return-optimal plan of :data:`BOUNDED_RETURN_PLAN`.  The learners' and the rate
     plan's returns are NaN: their test flights under that model are not recorded."""
     results = Path(results)
     bv = read_table(results / "beyond_validity.csv", BEYOND_VALIDITY)
     bv = bv[(bv["model"] == BOUNDED_MODEL) & np.isclose(bv["duration_s"], duration_s)].assign(nominal=True)
-    rate_plan = bv[(bv["plan"] == "replanned") & (bv["algo"] == "baseline3")]
+    planner = bv[bv["algo"] == "baseline3"]  # the committed plan flown under the bounds, and its re-plan for them
+    rate_plan_rate = max(plan_rate(g, duration_s, f"bounded rate-optimal plan ({plan})")
+                         for plan, g in planner.groupby("plan", sort=True))
     learners = bv[(bv["plan"] == "committed") & bv["algo"].map(_learned)]
     ret_r, ret_ret, _ = _plan_tables(Path(return_plan) if return_plan is not None else results / BOUNDED_RETURN_PLAN,
                                      duration_s)
-    return gap_split(None, learners, plan_rate(rate_plan, duration_s, "bounded rate-optimal plan"), ret_r,
+    return gap_split(None, learners, rate_plan_rate, ret_r,
                      float("nan"), ret_ret, duration_s, model="bounded")
 
 

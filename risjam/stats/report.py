@@ -204,6 +204,39 @@ def collapse_of(results: str | Path) -> pd.DataFrame | None:
     return None if steps is None else frozen_flights(steps)
 
 
+def gap_split_markdown(results: str | Path) -> str:
+    """The gap split of ``gap_split.csv`` (``risjam.stats.gap_split``: written with the return-optimal plan's run;
+    "" when absent)."""
+    from risjam.storage.schema import GAP_SPLIT, has_table, read_table
+
+    path = Path(results) / "gap_split.csv"
+    if not has_table(path):
+        return ""
+    df = read_table(path, GAP_SPLIT)
+    parts = []
+    for model, g in df.groupby("model", sort=False):
+        r0 = g.iloc[0]
+        rows = [[system_label(r.algo, r.n_elements), r.seeds, f"{r.learner_rate:.3f}",
+                 f"{r.rate_gap:.3f} [{r.rate_gap_min:.3f}, {r.rate_gap_max:.3f}]",
+                 "–" if not np.isfinite(r.return_gap) else
+                 f"{r.return_gap:.3f} [{r.return_gap_min:.3f}, {r.return_gap_max:.3f}]", f"{r.rate_vs_rate_plan:.3f}",
+                 f"{np.log(r.reward_gap) / np.log(r.rate_vs_rate_plan):.0%}" if 0 < r.rate_vs_rate_plan < 1 else "–"]
+                for r in g.itertuples(index=False)]
+        ret = "" if not np.isfinite(r0.rate_plan_return) else f", return {r0.rate_plan_return:.1f}"
+        parts.append(f"\n**{model} model** (T = {r0.duration_s:g} s): rate-optimal plan {r0.rate_plan_rate:.3f} bit/s/Hz"
+                     f"{ret}; return-optimal plan {r0.return_plan_rate:.3f} bit/s/Hz, return {r0.return_plan_return:.1f}; "
+                     f"reward gap {r0.reward_gap:.3f}.\n\n"
+                     + table(["system", "seeds", "rate", "rate / return-optimal plan's [per-seed range]",
+                              "return / return-optimal plan's [range]", "rate / rate-optimal plan's",
+                              "reward's share of the log gap"], rows) + "\n")
+    return ("\n### The gap to the optimum split: the paper's reward or the learner (gap_split.csv, Fig 17)\n\n"
+            "reward gap = rate(return-optimal plan) / rate(rate-optimal plan): what a perfect learner of eq-reward "
+            "(γ = 0.99) would earn; learner gap = the learner's rate (and return) over the return-optimal plan's; "
+            "rate / rate-optimal plan's = reward gap × rate learner gap. The reward's share of the log gap is "
+            "ln(reward gap) / ln(rate / rate-optimal plan's). Means over seeds; returns from the trajectory "
+            "episodes (risjam.stats.returns).\n" + "".join(parts))
+
+
 def collapse_markdown(df: pd.DataFrame | None) -> str:
     """The collapsed seeds of ``collapse.csv`` ("" when absent)."""
     if df is None or df.empty:
@@ -267,7 +300,8 @@ def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, ob
     beyond += validity_markdown(tables.get("findings_validity"), tables.get("validity_claims"))
     return (verdicts + "\n## Beyond the paper\n\n" + beyond
             + "\n## Measured tables\n\n" + to_markdown(measure(results))
-            + proximity_markdown(tables.get("ris_proximity")) + collapse_markdown(tables.get("collapse")))
+            + proximity_markdown(tables.get("ris_proximity")) + collapse_markdown(tables.get("collapse"))
+            + gap_split_markdown(results))
 
 
 def standoff_of(results: str | Path) -> pd.DataFrame | None:
