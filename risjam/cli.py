@@ -49,8 +49,9 @@ SeedsOpt = Annotated[Optional[str], typer.Option("--seeds", help="Comma-separate
 RunsOutOpt = Annotated[Path, typer.Option("--out", help="Parent directory of the run directory <algo>-N<n>.")]
 ResumeOpt = Annotated[bool, typer.Option("--resume", help="Continue an interrupted run from its last checkpoint "
                                                           "(a complete run is left as it is).")]
-ScenarioFileOpt = Annotated[Optional[Path], typer.Option("--scenario", help="A (partial) scenario TOML, applied over "
-                                                                            "the shipped defaults and before --set.")]
+ScenarioFileOpt = Annotated[Optional[Path], typer.Option("--scenario", help="A (partial) scenario TOML, or the name "
+                                                          "of a shipped preset (paper, bounded, validated), applied "
+                                                          "over the shipped defaults and before --set.")]
 ExecutorOpt = Annotated[str, typer.Option("--executor", help="local (a process pool) | ray (a Ray cluster).")]
 AddressOpt = Annotated[Optional[str], typer.Option("--address", help="Ray cluster address (or RAY_ADDRESS).")]
 WorkersOpt = Annotated[Optional[int], typer.Option("--workers", help="Local worker processes (default: cores).")]

@@ -59,6 +59,8 @@ class Scenario:
     ju_rician: str
     ris_fading: str
     ris_min_distance_m: float
+    bs_min_distance_m: float
+    jammer_min_distance_m: float
     evm: float
     # jammer motion (test-time extension; "static" is the paper's fixed jammer)
     jammer_motion: str
@@ -201,8 +203,9 @@ def _validate(s: Scenario) -> None:
             raise bad(key, "must be " + " or ".join(repr(c) for c in choices))
     if not 0 <= s.phase_bits <= 16:
         raise bad("phase_bits", "must be 0 (continuous) or 1..16 bits")
-    if not s.ris_min_distance_m >= 0:
-        raise bad("ris_min_distance_m", "must be >= 0 (0: no bound, the paper)")
+    for key in ("ris_min_distance_m", "bs_min_distance_m", "jammer_min_distance_m"):
+        if not getattr(s, key) >= 0:
+            raise bad(key, "must be >= 0 (0: no bound, the paper)")
     if not 0 <= s.evm < 1:
         raise bad("evm", "must be in [0, 1) (an EVM of 0.08 is 8 %; 0: ideal hardware, the paper)")
     if s.jammer_speed_mps < 0:
@@ -301,6 +304,32 @@ def default_scenario_path() -> Path:
     return Path(str(resources.files("risjam") / "scenario.toml"))
 
 
+#: the shipped named scenarios (``risjam/presets/<name>.toml``), loadable by name wherever a scenario file is accepted
+#: (``--scenario validated``, ``load_scenario(path="validated")``): "paper" is the shipped defaults themselves
+PRESETS = ("paper", "bounded", "validated")
+
+
+def preset_path(name: str) -> Path:
+    """The file of the shipped named scenario ``name`` (one of :data:`PRESETS`)."""
+    if name not in PRESETS:
+        raise RisjamError(f"unknown scenario preset {name!r}{did_you_mean(name, PRESETS)}; "
+                          f"presets: {', '.join(PRESETS)}")
+    return Path(str(resources.files("risjam") / "presets" / f"{name}.toml"))
+
+
+def scenario_path(path: str | Path) -> Path:
+    """A scenario file given as a path or as the name of a shipped preset: a bare name (no directory, no suffix) that
+    is a preset and not an existing file is the preset; anything else is a path (a missing file is an error when
+    read, naming the presets when it looks like a misspelt one)."""
+    p = Path(path)
+    if p.parent == Path(".") and not p.suffix and not p.exists():
+        if str(p) in PRESETS:
+            return preset_path(str(p))
+        raise RisjamError(f"scenario file not found: {p} (not a shipped preset either{did_you_mean(str(p), PRESETS)}; "
+                          f"presets: {', '.join(PRESETS)})")
+    return p
+
+
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
         return _normalise_overrides(tomllib.loads(path.read_text()))
@@ -312,13 +341,14 @@ def _read_toml(path: Path) -> dict[str, Any]:
 
 def load_scenario(overrides: Mapping[str, Any] | Iterable[str] | None = None, path: str | Path | None = None,
                   **kw: Any) -> Scenario:
-    """The shipped defaults, then the keys of ``path`` (a partial TOML is fine), then overrides; validated.
+    """The shipped defaults, then the keys of ``path`` (a partial TOML is fine, or the name of a shipped preset,
+    :data:`PRESETS`: ``path="validated"``), then overrides; validated.
 
     ``load_scenario({"N": 40})``, ``load_scenario(["N=40"])`` and ``load_scenario(N=40)`` are equivalent.
     """
     data = _read_toml(default_scenario_path())
     if path is not None:
-        data.update(_read_toml(Path(path)))
+        data.update(_read_toml(scenario_path(path)))
     data.update(_normalise_overrides(overrides))
     data.update(_normalise_overrides(kw))
     return _from_dict(data)
@@ -330,7 +360,8 @@ def load_scenario(overrides: Mapping[str, Any] | Iterable[str] | None = None, pa
 LEGACY_VALUES: dict[str, Any] = {"z_min_m": -1e9, "ris_fading": "slot", "aoa_sign": "paper", "ju_rician": "bs",
                                  "test_slots": "fixed_delta", "phase_bits": 0, "jammer_motion": "static",
                                  "jammer_speed_mps": 5.0, "jammer_memory": 0.7, "jammer_patrol_radius_m": 20.0,
-                                 "ris_min_distance_m": 0.0, "evm": 0.0}
+                                 "ris_min_distance_m": 0.0, "evm": 0.0,
+                                 "bs_min_distance_m": 0.0, "jammer_min_distance_m": 0.0}
 
 
 def scenario_from_record(record: Mapping[str, Any]) -> Scenario:
@@ -361,4 +392,4 @@ def as_table(scenario: Scenario) -> list[tuple[str, str]]:
     return rows
 
 
-__all__ = ["Scenario", "load_scenario", "default_scenario_path", "as_table", "scenario_from_record", "scenario_for_test"]
+__all__ = ["Scenario", "load_scenario", "default_scenario_path", "PRESETS", "preset_path", "scenario_path", "as_table", "scenario_from_record", "scenario_for_test"]

@@ -35,10 +35,14 @@ def spatial_frequencies(vec: np.ndarray, geometry: str) -> tuple[np.ndarray, np.
 
 
 def rician_factor(q: np.ndarray, origin: np.ndarray, sc: Scenario) -> np.ndarray:
-    """ξ1 exp(ξ2 arcsin((z_t - z_o) / ||q_t - q_o||)): the K-factor at elevation seen from ``origin``; (B, 3) -> (B,)."""
+    """ξ1 exp(ξ2 arcsin((z_t - z_o) / ||q_t - q_o||)): the K-factor at elevation seen from ``origin``; (B, 3) -> (B,).
+
+    At q_t = q_o itself (elevation undefined) it takes the elevation +90° (straight up), as the R-U bound does; the
+    paper's path loss is singular there anyway, and a bounded link (:func:`direct_distance`) is finite."""
     rel = q - origin
     d = np.linalg.norm(rel, axis=-1)
-    return sc.xi1 * np.exp(sc.xi2 * np.arcsin(np.clip(rel[:, 2] / d, -1.0, 1.0)))
+    sin_el = np.divide(rel[:, 2], d, out=np.ones_like(d), where=d > 0)
+    return sc.xi1 * np.exp(sc.xi2 * np.arcsin(np.clip(sin_el, -1.0, 1.0)))
 
 
 def rician_factor_bu(q: np.ndarray, sc: Scenario) -> np.ndarray:
@@ -46,9 +50,36 @@ def rician_factor_bu(q: np.ndarray, sc: Scenario) -> np.ndarray:
     return rician_factor(q, sc.q_bs, sc)
 
 
-def _rician(q: np.ndarray, node: np.ndarray, beta: np.ndarray, sc: Scenario, w: np.ndarray) -> np.ndarray:
-    """sqrt(ρ d^-κ1) (sqrt(β/(1+β)) + sqrt(1/(1+β)) w): a direct ground-to-UAV link with LoS g = 1."""
-    d = np.linalg.norm(q - node, axis=-1)
+def direct_distance(d, bound: float):
+    """The distance a direct link (B-U, J-U) is evaluated at for a true distance d: max(d, ``bound``), d itself when
+    the bound is 0 (the paper).  ``bound``: the scenario's ``bs_min_distance_m`` (B-U) or ``jammer_min_distance_m``
+    (J-U), :func:`bs_uav_distance` / :func:`jammer_uav_distance`.  Only ``.clip``, which numpy arrays and torch
+    tensors share, so the planner's surrogate (torch) calls it too.
+
+    Why: 3GPP TR 38.901's path-loss models (Table 7.4.1-1) hold from a 2D distance of 10 m; below it ρ d^-κ1 from its
+    1 m reference grows without a limit (the paper's optimum earns its rate at 1-2 m from the BS, at ground level).
+    Inside the bound the link is the one at the point of the ray from the node through the UAV at distance ``bound``:
+    the path loss is held at ρ bound^-κ1; the K-factor is the UAV's own (its elevation from the node is the same all
+    along that ray).
+    """
+    return d.clip(min=bound) if bound > 0 else d
+
+
+def bs_uav_distance(d, sc: Scenario):
+    """d_BU as the model evaluates it: :func:`direct_distance` with ``bs_min_distance_m``."""
+    return direct_distance(d, sc.bs_min_distance_m)
+
+
+def jammer_uav_distance(d, sc: Scenario):
+    """d_JU as the model evaluates it: :func:`direct_distance` with ``jammer_min_distance_m``."""
+    return direct_distance(d, sc.jammer_min_distance_m)
+
+
+def _rician(q: np.ndarray, node: np.ndarray, beta: np.ndarray, sc: Scenario, w: np.ndarray,
+            bound: float = 0.0) -> np.ndarray:
+    """sqrt(ρ d^-κ1) (sqrt(β/(1+β)) + sqrt(1/(1+β)) w): a direct ground-to-UAV link with LoS g = 1; d is the
+    UAV's distance from ``node`` bounded below by ``bound`` (:func:`direct_distance`)."""
+    d = direct_distance(np.linalg.norm(q - node, axis=-1), bound)
     return np.sqrt(sc.rho * d ** (-sc.kappa1)) * (np.sqrt(beta / (1 + beta)) + np.sqrt(1 / (1 + beta)) * w)
 
 
@@ -57,12 +88,14 @@ def direct_links(q: np.ndarray, sc: Scenario, w_bu: np.ndarray, w_ju: np.ndarray
     """h_BU^t and h_JU^t (Rician, LoS g = 1 with elevation-dependent K-factor); w_*: (B,) CSCG(0,1) -> (B,) each.
 
     J-U uses the paper's β_t (BS elevation) when ``ju_rician = "bs"``, its own elevation when ``"jammer"``.
-    ``q_jammer``: (B, 3) jammer positions (a moving jammer), default the scenario's.
+    ``q_jammer``: (B, 3) jammer positions (a moving jammer), default the scenario's.  d_BU and d_JU are bounded below
+    by ``bs_min_distance_m`` and ``jammer_min_distance_m`` (:func:`direct_distance`; 0 = the paper, no bound).
     """
     qj = sc.q_jammer if q_jammer is None else q_jammer
     beta_t = rician_factor_bu(q, sc)
     beta_ju = beta_t if sc.ju_rician == "bs" else rician_factor(q, qj, sc)
-    return _rician(q, sc.q_bs, beta_t, sc, w_bu), _rician(q, qj, beta_ju, sc, w_ju)
+    return (_rician(q, sc.q_bs, beta_t, sc, w_bu, sc.bs_min_distance_m),
+            _rician(q, qj, beta_ju, sc, w_ju, sc.jammer_min_distance_m))
 
 
 def ris_los_responses(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -188,8 +221,8 @@ def mean_link_power(q: np.ndarray, sc: Scenario, q_jammer: np.ndarray | None = N
     as :func:`channels_from_draws`; real float64."""
     b = q.shape[0]
     qj = np.broadcast_to(sc.q_jammer, (b, 3)) if q_jammer is None else q_jammer
-    out = {"h_bu": sc.rho * np.linalg.norm(q - sc.q_bs, axis=-1) ** (-sc.kappa1),
-           "h_ju": sc.rho * np.linalg.norm(q - qj, axis=-1) ** (-sc.kappa1)}
+    out = {"h_bu": sc.rho * bs_uav_distance(np.linalg.norm(q - sc.q_bs, axis=-1), sc) ** (-sc.kappa1),
+           "h_ju": sc.rho * jammer_uav_distance(np.linalg.norm(q - qj, axis=-1), sc) ** (-sc.kappa1)}
     n = sc.n_elements if sc.ris else 0
     ones = np.ones((b, n))
     out["h_br"] = sc.rho * np.linalg.norm(sc.q_ris - sc.q_bs) ** (-sc.kappa2) * ones

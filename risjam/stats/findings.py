@@ -37,6 +37,7 @@ import pandas as pd
 
 from risjam.errors import RisjamError
 from risjam.stats.markdown import interval, number, table
+from risjam.stats.proximity import PROXIMITY_RADII_M, node_proximity_of
 from risjam.stats.statistics import (BOOT_SEED, CI_LEVEL, CSI_FREE_ALGOS, N_BOOT, at_duration, common_episodes,
                                      crossover, difference, episode_counts, episode_term, is_learned, outcome_cube,
                                      pick_duration, system_label, tail_probability)
@@ -391,42 +392,15 @@ def findings_markdown(results_dir: str | Path, n_boot: int = N_BOOT) -> str:
 # =====================================================================================================================
 # Where each system earns its rate: distance to the RIS (from the per-slot test table)
 # =====================================================================================================================
-#: radii (m) of :func:`ris_proximity`'s shares: the deep-null zone (2-5 m), N = 20's far-field distance at ~755 MHz
-#: (8.2 m, inside 10 m) and N = 40's (17.7 m, inside 20 m)
-PROXIMITY_RADII_M = (2, 5, 10, 20)
-
-
 def ris_proximity(steps: pd.DataFrame, q_ris: Sequence[float], nominal_only: bool = True) -> pd.DataFrame:
     """Per (algo, n_elements, seed, duration_s) of a ``test_steps`` table: the closest approach to q_R (m) and the
     share of the summed rate R_U^t earned in slots within 2 / 5 / 10 / 20 m of q_R (schema ``RIS_PROXIMITY``).
 
-    Why: the far-field RIS model and ideal hardware let a flight earn most of its rate next to the RIS (Baseline 3
-    planned with a 1 m stand-off, T = 30 s: 1.4 m from q_R), where neither holds.  ``nominal_only``: only rows flown against the scenario's jammer
-    (the robustness positions are other missions).  Pure: reads no files; a system with zero summed rate gets shares
-    0 (the table admits no NaN).  Rows are sorted by the key.
+    The ``ris`` rows of :func:`risjam.stats.proximity.node_proximity_of` (which measures every node), in the columns
+    of ``RIS_PROXIMITY``.  Why: the far-field RIS model and ideal hardware let a flight earn most of its rate next to
+    the RIS (Baseline 3 planned with a 1 m stand-off, T = 30 s: 1.4 m from q_R), where neither holds.
+    ``nominal_only``: only rows flown against the scenario's jammer.  Pure; rows sorted by the key.
     """
-    need = ["algo", "n_elements", "seed", "duration_s", "episode", "x", "y", "z", "rate"]
-    missing = [c for c in need + (["nominal"] if nominal_only else []) if c not in steps.columns]
-    if missing:
-        raise RisjamError(f"test_steps table lacks columns {missing}")
-    df = steps[steps["nominal"].astype(bool)] if nominal_only else steps
-    q = np.asarray(q_ris, dtype=np.float64).reshape(3)
-    dist = np.sqrt((df["x"].to_numpy(float) - q[0]) ** 2 + (df["y"].to_numpy(float) - q[1]) ** 2
-                   + (df["z"].to_numpy(float) - q[2]) ** 2)
-    rate = df["rate"].to_numpy(float)
-    work = pd.DataFrame({"algo": df["algo"].astype(str).to_numpy(), "n_elements": df["n_elements"].to_numpy(np.int64),
-                         "seed": df["seed"].to_numpy(np.int64), "duration_s": df["duration_s"].to_numpy(float),
-                         "episode": df["episode"].to_numpy(np.int64), "dist": dist, "rate": rate})
-    for r in PROXIMITY_RADII_M:
-        work[f"near_{r}"] = np.where(dist <= r, rate, 0.0)
-    key = ["algo", "n_elements", "seed", "duration_s"]
-    g = work.groupby(key, sort=True)
-    out = g.agg(episodes=("episode", "nunique"), closest_m=("dist", "min"), total=("rate", "sum"),
-                **{f"near_{r}": (f"near_{r}", "sum") for r in PROXIMITY_RADII_M}).reset_index()
-    total = out.pop("total").to_numpy(float)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        for r in PROXIMITY_RADII_M:
-            out[f"share_{r}m"] = np.where(total != 0, out.pop(f"near_{r}").to_numpy(float) / total, 0.0)
-    out["episodes"] = out["episodes"].astype(np.int64)
+    out = node_proximity_of(steps, {"ris": q_ris}, nominal_only=nominal_only)
     return out[["algo", "n_elements", "seed", "duration_s", "episodes", "closest_m",
-                *(f"share_{r}m" for r in PROXIMITY_RADII_M)]]
+                *(f"share_{r}m" for r in PROXIMITY_RADII_M)]].reset_index(drop=True)

@@ -743,6 +743,31 @@ RIS_PROXIMITY = Table(
     "Per system, seed and T: the flight's closest approach to the RIS and the share of its rate earned near it.",
 )
 
+# --- where each system earns its rate, against every node (risjam.stats.proximity; results/node_proximity.csv) ---
+NODE_PROXIMITY = Table(
+    "node_proximity",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",  # training seed of the policy
+        "duration_s": "float64",  # mission duration T
+        "node": "string",  # bs, jammer, ris (distance ||q_t - q_X||) or ground (the altitude z_t above z = 0)
+        "episodes": "int64",  # trajectory episodes behind the row (nominal jammer)
+        "slots": "int64",  # slots behind the row (episodes x T_w)
+        "closest_m": "float64",  # min over those episodes and slots of the distance to the node (ground: min altitude), m
+        "share_2m": "float64",  # fraction of the summed rate earned in slots within 2 m of the node
+        "share_5m": "float64",  # within 5 m
+        "share_10m": "float64",  # within 10 m
+        "share_20m": "float64",  # within 20 m
+        "slots_10m": "int64",  # slots within 10 m of the node
+        "mean_rate": "float64",  # mean rate over the row's slots, bit/s/Hz (beyond 10 m: mean_rate slots
+        #                          (1 - share_10m) / (slots - slots_10m))
+    },
+    ("algo", "n_elements", "seed", "duration_s", "node"),
+    "Per system, seed, T and node (BS, jammer, RIS, ground): the flight's closest approach and the share of its rate "
+    "earned near the node.",
+)
+
 # --- Baseline 3 with a RIS stand-off (risjam.stats.standoff; results/sensitivity/standoff/standoff.csv) ---
 STANDOFF = Table(
     "standoff",

@@ -61,7 +61,9 @@ unbounded plan passes 1.4 m from q_R and earns 80-83 % of its rate within 10 m o
 Physical-model bounds.  The surrogate uses the scenario's R-U distance bound (``channels.ris_uav_distance``:
 d_RU -> max(d_RU, ``ris_min_distance_m``)) and its SINR formula with the EVM distortion noise
 (``channels.sinr_from_powers``: γ̄ = S̄ / (J̄ + σ² + 2κ²(S̄ + J̄)), still an upper bound, being increasing in S̄ and
-decreasing in J̄), so it plans on the model the simulator evaluates.
+decreasing in J̄), so it plans on the model the simulator evaluates.  The B-U and J-U bounds
+(``bs_min_distance_m``, ``jammer_min_distance_m``, ``channels.direct_distance``) enter its direct gains alike, and
+every bound is also a stand-off: the plan keeps d >= the bound of that node's link (``planner_solver.standoffs``).
 
 Surrogate smoothing.  The bound jumps from jammer-limited to noise-limited where the reflected jammer amplitude
 reaches |h_JU| (a relative width ~1e-5: a cliff for any local optimiser).  The loop therefore uses

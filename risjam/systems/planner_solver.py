@@ -81,6 +81,7 @@ class Model:
             los, nlos = torch.sqrt(beta / (1 + beta)), torch.sqrt(1 / (1 + beta))
             return sc.rho * dist ** (-sc.kappa1) * ((los + nlos * w[0]) ** 2 + (nlos * w[1]) ** 2)
 
+        d_bu, d_ju = ch.bs_uav_distance(d_bu, sc), ch.jammer_uav_distance(d_ju, sc)  # the scenario's link bounds
         return gain(beta_t, d_bu, self.w_bu), gain(beta_ju, d_ju, self.w_ju)
 
     def rates(self, q):
@@ -112,7 +113,9 @@ class Model:
 
     def constraints(self, q, v, goal_radius: float | None):
         """g (M,) <= 0 for (1e), (1f), the floor, the stand-offs and (1b), tightened by the margins; goal_radius
-        None: no (1b).  The RIS's stand-off is ``cfg.ris_distance_m`` (module docstring, "Stand-off")."""
+        None: no (1b).  The RIS's stand-off is ``cfg.ris_distance_m`` (module docstring, "Stand-off").  A bounded
+        link of the scenario is a stand-off too: d from q_B, q_J, q_R >= its ``bs_`` / ``jammer_`` /
+        ``ris_min_distance_m`` (a plan earns nothing inside a bound of its model; :func:`standoffs`)."""
         torch, sc, c = self.torch, self.sc, self.cfg
         speed = torch.linalg.norm(v, dim=-1)
         parts = [
@@ -121,13 +124,22 @@ class Model:
             torch.abs(v[:, 2]) - (math.sin(sc.pitch_max_rad) - c.margin_pitch) * speed,
             self.floor_need(v) + c.margin_floor_m - (q[:, 2] - sc.z_min_m),
         ]
-        for node, keep in ((sc.q_bs, c.standoff_m), (sc.q_jammer, c.standoff_m), (sc.q_ris, c.ris_distance_m)):
+        for node, keep in standoffs(sc, c):
             if keep > 0:
                 parts.append(keep - torch.linalg.norm(q - torch.tensor(node, dtype=torch.float64), dim=-1))
         if goal_radius is not None:
             goal = torch.tensor(sc.q_goal, dtype=torch.float64)
             parts.append((torch.linalg.norm(q[-1] - goal) - goal_radius).reshape(1))
         return torch.cat(parts)
+
+
+def standoffs(sc: Scenario, cfg: Any) -> tuple[tuple[np.ndarray, float], ...]:
+    """(node, distance the plan keeps from it) for the BS, the jammer and the RIS: the planner's settings
+    (``standoff_m``; ``ris_distance_m`` for the RIS) raised to the scenario's bound on that node's link to the UAV
+    (``bs_min_distance_m``, ``jammer_min_distance_m``, ``ris_min_distance_m``; 0 = none, the paper)."""
+    return ((sc.q_bs, max(cfg.standoff_m, sc.bs_min_distance_m)),
+            (sc.q_jammer, max(cfg.standoff_m, sc.jammer_min_distance_m)),
+            (sc.q_ris, max(cfg.ris_distance_m, sc.ris_min_distance_m)))
 
 
 # ---------------------------------------------------------------------------------------------------------------------
