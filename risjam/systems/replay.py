@@ -41,10 +41,16 @@ class StackedReplay:
         self.pos = (self.pos + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
-    def sample(self, u: torch.Tensor) -> torch.Tensor:
-        """u (S, batch) uniforms in [0, 1) (float64) -> rows (S, batch, width), index floor(u * size) per member."""
+    def sample(self, u: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+        """u (S, batch) uniforms in [0, 1) (float64) -> rows (S, batch, width), index floor(u * size) per member.
+
+        One gather for all members; ``out`` (S, batch, width), if given, receives the rows (no allocation).
+        """
         idx = (u * self.size).long().clamp_(max=self.size - 1).add_(self._offsets)
-        return self._flat.index_select(0, idx.view(-1)).view(self.S, u.shape[1], self.width)
+        if out is None:
+            out = torch.empty(self.S, u.shape[1], self.width)
+        torch.index_select(self._flat, 0, idx.view(-1), out=out.view(-1, self.width))
+        return out
 
     def state_dict(self) -> dict[str, Any]:
         return {"storage": self.storage[:, : self.size].clone(), "pos": self.pos, "size": self.size,

@@ -219,12 +219,21 @@ class StackedMLP:
         return out
 
 
-def mlp_forward(Ws: Sequence[torch.Tensor], bs: Sequence[torch.Tensor], x: torch.Tensor, tanh_out: bool) -> list[torch.Tensor]:
-    """Activations ``[x, h_1, ..., y]`` of a stacked MLP; x (E, B, in) -> y (E, B, out)."""
+def mlp_forward(Ws: Sequence[torch.Tensor], bs: Sequence[torch.Tensor], x: torch.Tensor, tanh_out: bool,
+                out: Sequence[torch.Tensor] | None = None) -> list[torch.Tensor]:
+    """Activations ``[x, h_1, ..., y]`` of a stacked MLP; x (E, B, in) -> y (E, B, out).
+
+    ``out``: preallocated (E, B, width) tensors receiving h_1, ..., y.  A width-1 output layer (a critic's Q) is the
+    reduction y = sum_j h_j w_j + b: BLAS runs the (B, in) x (in, 1) product as a one-column GEMM, 4x slower.
+    """
     acts = [x]
     last = len(Ws) - 1
     for i, (W, b) in enumerate(zip(Ws, bs)):
-        h = torch.baddbmm(b, acts[-1], W)
+        o = None if out is None else out[i]
+        if W.shape[2] == 1:
+            h = torch.sum(acts[-1] * W.transpose(1, 2), dim=2, keepdim=True, out=o).add_(b)
+        else:
+            h = torch.baddbmm(b, acts[-1], W, out=o)
         if i < last:
             h.relu_()
         elif tanh_out:
@@ -240,18 +249,27 @@ def mlp_backward(
     gWs: Sequence[torch.Tensor] | None = None,
     gbs: Sequence[torch.Tensor] | None = None,
     input_rows: slice | None = None,
+    work: Sequence[torch.Tensor] | None = None,
 ) -> torch.Tensor | None:
     """Backprop ``d_out`` = dL/d(pre-activation of the output layer) (E, B, out).
 
     Writes dL/dW, dL/db into ``gWs``/``gbs`` (if given) and returns dL/dx[..., input_rows] if ``input_rows`` is given.
+    ``work``: preallocated (E, B, width) tensors for dL/dh_1, ..., dL/dh_{L-1}.  Through a width-1 output layer the
+    products with w are a GEMV (dL/dw^T = delta^T h) and an outer product (delta w^T, a broadcast multiply).
     """
     delta = d_out
     for i in range(len(Ws) - 1, -1, -1):
+        W = Ws[i]
         if gWs is not None:
-            torch.bmm(acts[i].transpose(1, 2), delta, out=gWs[i])
+            if W.shape[2] == 1:
+                torch.bmm(delta.transpose(1, 2), acts[i], out=gWs[i].view(W.shape[0], 1, W.shape[1]))
+            else:
+                torch.bmm(acts[i].transpose(1, 2), delta, out=gWs[i])
             torch.sum(delta, dim=1, keepdim=True, out=gbs[i])
         if i > 0:
-            delta = torch.ops.aten.threshold_backward(torch.bmm(delta, Ws[i].transpose(1, 2)), acts[i], 0.0)
+            o = None if work is None else work[i - 1]
+            d_h = torch.mul(delta, W.transpose(1, 2), out=o) if W.shape[2] == 1 else torch.bmm(delta, W.transpose(1, 2), out=o)
+            delta = torch.ops.aten.threshold_backward.grad_input(d_h, acts[i], 0.0, grad_input=d_h)  # ReLU'
         elif input_rows is not None:
             return torch.bmm(delta, Ws[0][:, input_rows].transpose(1, 2))
     return None
@@ -318,6 +336,7 @@ class TD3Ensemble:
         self._q1_W = [W.view(S, nc, *W.shape[1:])[:, 0] for W in self.critic.W]
         self._q1_b = [b.view(S, nc, *b.shape[1:])[:, 0] for b in self.critic.b]
         self._d_q = torch.full((S, cfg.batch_size, 1), -1.0 / cfg.batch_size)  # d(-mean_i Q_1)/dQ_1
+        self._scratch: dict[str, torch.Tensor] = {}  # see _buf
 
     # -- acting -------------------------------------------------------------------------------------------------------
     def act(self, obs: torch.Tensor) -> torch.Tensor:
@@ -348,41 +367,41 @@ class TD3Ensemble:
         """One TD3 gradient step for every member.
 
         sample_u (S, batch) float64 uniforms -> replay indices; target_noise (S, batch, act_dim), already scaled and
-        clipped to [-c, c] (None for DDPG).
+        clipped to [-c, c] (None for DDPG).  Every intermediate lives in a buffer of :meth:`_buf` (no allocation).
         """
-        cfg, S, nc, B, od = self.cfg, self.S, self.cfg.n_critics, self.cfg.batch_size, self.obs_dim
-        batch = self.replay.sample(sample_u)  # (S, B, D): [obs | act | reward | next_obs (| done)]
-        ad = self.act_dim
-        obs_act, reward = batch[:, :, : od + ad], batch[:, :, od + ad]
-        next_obs = batch[:, :, od + ad + 1 : 2 * od + ad + 1]
-        done = batch[:, :, -1] if cfg.terminal else None
+        cfg, S, nc, B, od, ad = self.cfg, self.S, self.cfg.n_critics, self.cfg.batch_size, self.obs_dim, self.act_dim
+        batch = self.replay.sample(sample_u, out=self._buf("batch", S, B, self.replay.width))
+        reward, next_obs = batch[:, :, od + ad], batch[:, :, od + ad + 1 : 2 * od + ad + 1]
+        done = batch[:, :, -1] if cfg.terminal else None  # [obs | act | reward | next_obs (| done)]
 
         y = self.target_q(reward, next_obs, target_noise, done)
 
         # critic loss L(theta_c) = sum_k mean_i (Q_k(s_i, a_i) - y_i)^2, eq. (eq-loss 2); summed over members
-        acts = self._critic_all(self.critic, obs_act)
-        td = acts[-1].view(S, nc, B) - y.unsqueeze(1)
-        mlp_backward(self.critic.W, acts, td.view(S * nc, B, 1) * (2.0 / B), self.critic.gW, self.critic.gb)
+        acts = self._critic_all(self.critic, batch[:, :, : od + ad], "critic")
+        td = torch.sub(acts[-1].view(S, nc, B), y.unsqueeze(1), out=self._buf("td", S, nc, B))
+        d_q = torch.mul(td, 2.0 / B, out=self._buf("d_q", S * nc, B, 1).view(S, nc, B)).view(S * nc, B, 1)
+        mlp_backward(self.critic.W, acts, d_q, self.critic.gW, self.critic.gb, work=self._bufs("critic", "d", S * nc, B))
         self.critic_opt.step()
-        self.critic_loss_sum.add_(td.square().sum(dim=(1, 2)), alpha=1.0 / B)
+        self.critic_loss_sum.add_(td.square_().sum(dim=(1, 2)), alpha=1.0 / B)
         self.n_updates += 1
 
         if self.n_updates % cfg.policy_delay == 0:
             # actor: ascend Q_1(s, mu(s)), eq. (eq-gradient-approx); dL/da = -(1/B) dQ_1/da, back through tanh
-            obs = obs_act[:, :, :od]
             lam = cfg.pre_activation_weight
-            a_acts = mlp_forward(self.actor.W, self.actor.b, obs, lam == 0.0)
+            q_in = self._buf("q1_in", S, B, od + ad)  # [s | mu(s)]: the actor writes its output into the right half
+            q_in[:, :, :od] = batch[:, :, :od]
+            a_acts = mlp_forward(self.actor.W, self.actor.b, q_in[:, :, :od], lam == 0.0, self._bufs("actor", "h", S, B))
             if lam == 0.0:
-                a = a_acts[-1]
+                a = q_in[:, :, od:].copy_(a_acts[-1])
             else:  # keep the pre-tanh x for the penalty lambda (1/B) sum_i ||x_i||^2 (rlkit)
                 x = a_acts[-1]
-                a = torch.tanh(x)
-            q_acts = mlp_forward(self._q1_W, self._q1_b, torch.cat([obs, a], dim=2), False)
-            d_a = mlp_backward(self._q1_W, q_acts, self._d_q, input_rows=slice(od, None))
-            d_x = d_a * (1.0 - a * a)
+                a = torch.tanh(x, out=q_in[:, :, od:])
+            q_acts = mlp_forward(self._q1_W, self._q1_b, q_in, False, self._bufs("q1", "h", S, B))
+            d_a = mlp_backward(self._q1_W, q_acts, self._d_q, input_rows=slice(od, None), work=self._bufs("q1", "d", S, B))
+            d_x = d_a.mul_(1.0 - a * a)
             if lam != 0.0:
                 d_x.add_(x, alpha=2.0 * lam / B)  # d/dx of lambda (1/B) sum_i ||x_i||^2
-            mlp_backward(self.actor.W, a_acts, d_x, self.actor.gW, self.actor.gb)
+            mlp_backward(self.actor.W, a_acts, d_x, self.actor.gW, self.actor.gb, work=self._bufs("actor", "d", S, B))
             self.actor_opt.step()
             # Polyak: theta' <- tau theta + (1 - tau) theta'
             self.critic_target.flat.lerp_(self.critic.flat, cfg.tau)
@@ -397,28 +416,48 @@ class TD3Ensemble:
         ``reward_scale`` c gives y = c r + ...; ``done`` (S, B) in {0, 1} (the ``terminal`` option) gives
         y = c r + gamma (1 - d) min_k Q'_k: no bootstrap from the end of the mission.
         """
-        cfg = self.cfg
+        cfg, od = self.cfg, self.obs_dim
         S, nc, B = self.S, cfg.n_critics, reward.shape[1]
-        next_a = self.act_target(next_obs)
+        x = self._buf("target_in", S, B, od + self.act_dim)  # [s' | a']
+        x[:, :, :od] = next_obs
+        next_a = x[:, :, od:].copy_(self._actor_target_all(next_obs)[-1])
         if target_noise is not None:
-            next_a = (next_a + target_noise).clamp_(-1.0, 1.0)
-        q_next = self._critic_all(self.critic_target, torch.cat([next_obs, next_a], dim=2))[-1].view(S, nc, B)
-        q_min = q_next.amin(dim=1) if nc > 1 else q_next[:, 0]
+            next_a.add_(target_noise).clamp_(-1.0, 1.0)
+        q_next = self._critic_all(self.critic_target, x, "target")[-1].view(S, nc, B)
+        q_min = torch.amin(q_next, dim=1, out=self._buf("q_min", S, B)) if nc > 1 else q_next[:, 0]
         if done is not None:
             q_min = q_min * (1.0 - done)
         if cfg.reward_scale != 1.0:
             reward = reward * cfg.reward_scale
-        return torch.add(reward, q_min, alpha=cfg.gamma)
+        return torch.add(reward, q_min, alpha=cfg.gamma, out=self._buf("y", S, B))
 
     def act_target(self, obs: torch.Tensor) -> torch.Tensor:
         return mlp_forward(self.actor_target.W, self.actor_target.b, obs, True)[-1]
 
-    def _critic_all(self, net: StackedMLP, x: torch.Tensor) -> list[torch.Tensor]:
+    def _actor_target_all(self, obs: torch.Tensor) -> list[torch.Tensor]:
+        return mlp_forward(self.actor_target.W, self.actor_target.b, obs, True,
+                           self._bufs("actor_target", "h", self.S, obs.shape[1]))
+
+    def _critic_all(self, net: StackedMLP, x: torch.Tensor, key: str) -> list[torch.Tensor]:
         """All S * n_critics critics on x (S, B, in) (each seed's critics share their seed's input)."""
-        nc = self.cfg.n_critics
-        if nc > 1:
-            x = x.unsqueeze(1).expand(self.S, nc, *x.shape[1:]).reshape(self.S * nc, *x.shape[1:])
-        return mlp_forward(net.W, net.b, x, False)
+        S, nc, B = self.S, self.cfg.n_critics, x.shape[1]
+        x_all = self._buf(key + "_x", S, nc, B, x.shape[2])
+        x_all.copy_(x.unsqueeze(1))  # broadcast over the critics
+        return mlp_forward(net.W, net.b, x_all.view(S * nc, B, -1), False, self._bufs(key, "h", S * nc, B))
+
+    def _buf(self, key: str, *shape: int) -> torch.Tensor:
+        """The preallocated scratch tensor ``key`` (reallocated only when its shape changes): a step reuses the same
+        few MB instead of allocating, and page-faulting, fresh ones (which had cost a third of the step)."""
+        t = self._scratch.get(key)
+        if t is None or t.shape != shape:
+            t = self._scratch[key] = torch.empty(shape)
+        return t
+
+    def _bufs(self, net: str, kind: str, E: int, B: int) -> list[torch.Tensor]:
+        """Scratch (E, B, width) per layer of ``net`` (an actor or critic), "h": outputs h_1..y, "d": dL/dh_1.."""
+        sizes = (self.actor if net.startswith("actor") else self.critic).sizes
+        widths = sizes[1:] if kind == "h" else sizes[1:-1]
+        return [self._buf(f"{net}.{kind}{i}", E, B, w) for i, w in enumerate(widths)]
 
     # -- state --------------------------------------------------------------------------------------------------------
     def state_dict(self, with_replay: bool = True) -> dict[str, Any]:
