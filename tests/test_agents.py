@@ -251,8 +251,8 @@ def test_ensemble_equals_independent_single_seed_runs():
         single, rows = run((s,))
         for name in ("actor", "critic", "actor_target", "critic_target"):
             a = getattr(ens, name).flat.view(ens.S, -1)[i]
-            torch.testing.assert_close(a, getattr(single, name).flat, rtol=1e-5, atol=1e-5)
-        assert [r["episode_reward"] for r in rows] == pytest.approx([r["episode_reward"] for r in ens_rows if r["seed"] == s], rel=1e-5)
+            assert torch.equal(a, getattr(single, name).flat), name  # bit-identical (same machine; see member_rows)
+        assert [r["episode_reward"] for r in rows] == [r["episode_reward"] for r in ens_rows if r["seed"] == s]
 
 
 @pytest.mark.parametrize("var", [0.2, 1.0])

@@ -178,24 +178,35 @@ def _parse(key: str, raw: Any, default: Any) -> Any:
 # ---------------------------------------------------------------------------------------------------------------------
 
 
+#: a member's parameter slice is padded to a multiple of this many floats (two AVX-512 vectors: the unrolled
+#: step of torch's vector loops; see StackedMLP)
+MEMBER_ALIGN = 32
+
+
 class StackedMLP:
     """E independent MLPs ``sizes[0] -> ... -> sizes[-1]``, ReLU hidden layers, optional tanh output.
 
     ``flat`` (E-major: member e's parameters are the contiguous slice ``flat.view(E, -1)[e]``) holds every weight
     ``W[i]`` (E, in, out) and bias ``b[i]`` (E, 1, out) as views; ``grad`` mirrors it.  Initialisation is PyTorch's
     ``nn.Linear`` default, U(-1/sqrt(in), 1/sqrt(in)) for weights and biases, drawn per member from its generator.
+
+    A member's slice is padded (zeros, never read) to a multiple of :data:`MEMBER_ALIGN` floats, so that every element
+    sits in the same SIMD lane of Adam's and the Polyak update's vector loops whatever E, and none falls in their
+    scalar tail (which rounds differently): member e's numbers are then bit-identical in a stack of any size.
+    Checkpoints and policy files hold the unpadded ``per_member`` parameters (:meth:`pack`, :meth:`unpack_`).
     """
 
     def __init__(self, sizes: Sequence[int], n_members: int, tanh_out: bool) -> None:
         self.sizes, self.E, self.tanh_out = tuple(sizes), n_members, tanh_out
         self.per_member = sum(i * o + o for i, o in zip(sizes[:-1], sizes[1:]))
-        self.flat = torch.zeros(n_members * self.per_member)
+        self.stride = -(-self.per_member // MEMBER_ALIGN) * MEMBER_ALIGN
+        self.flat = torch.zeros(n_members * self.stride)
         self.grad = torch.zeros_like(self.flat)
         self.W, self.b = self._views(self.flat)
         self.gW, self.gb = self._views(self.grad)
 
     def _views(self, buf: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-        m = buf.view(self.E, self.per_member)
+        m = buf.view(self.E, self.stride)
         Ws, bs, off = [], [], 0
         for i, o in zip(self.sizes[:-1], self.sizes[1:]):
             Ws.append(m[:, off : off + i * o].view(self.E, i, o))
@@ -203,6 +214,15 @@ class StackedMLP:
             bs.append(m[:, off : off + o].view(self.E, 1, o))
             off += o
         return Ws, bs
+
+    def pack(self, buf: torch.Tensor | None = None) -> torch.Tensor:
+        """``buf`` (default ``flat``; or a buffer of its layout, e.g. Adam's moments) without the padding, a copy."""
+        return (self.flat if buf is None else buf).view(self.E, self.stride)[:, : self.per_member].reshape(-1).clone()
+
+    def unpack_(self, packed: torch.Tensor, buf: torch.Tensor | None = None) -> None:
+        """Inverse of :meth:`pack`: write ``packed`` (E * per_member) into ``buf`` (default ``flat``)."""
+        (self.flat if buf is None else buf).view(self.E, self.stride)[:, : self.per_member].copy_(
+            packed.view(self.E, self.per_member))
 
     def init_(self, generators: Sequence[torch.Generator]) -> None:
         """Initialise member e from ``generators[e]`` (layer by layer, weight then bias)."""
@@ -230,6 +250,8 @@ def mlp_forward(Ws: Sequence[torch.Tensor], bs: Sequence[torch.Tensor], x: torch
     last = len(Ws) - 1
     for i, (W, b) in enumerate(zip(Ws, bs)):
         o = None if out is None else out[i]
+        if o is None and i == last and tanh_out:
+            o = member_rows(x.shape[0], x.shape[1], W.shape[2])
         if W.shape[2] == 1:
             h = torch.sum(acts[-1] * W.transpose(1, 2), dim=2, keepdim=True, out=o).add_(b)
         else:
@@ -240,6 +262,19 @@ def mlp_forward(Ws: Sequence[torch.Tensor], bs: Sequence[torch.Tensor], x: torch
             h.tanh_()
         acts.append(h)
     return acts
+
+
+def member_rows(E: int, B: int, width: int) -> torch.Tensor:
+    """An empty (E, B, width) tensor whose members are the rows of a buffer with a row stride of a multiple of 32
+    floats beyond B * width.
+
+    So member e's numbers do not depend on E: BLAS kernels see every member's matrix at the same address alignment
+    (MKL's results depend on it), and elementwise kernels cannot merge the members into one loop, so no member's
+    elements land in a loop's scalar remainder in one stack and in its vector body in another (tanh rounds
+    differently there).
+    """
+    stride = (B * width // 32 + 1) * 32
+    return torch.empty(E, stride)[:, : B * width].view(E, B, width)
 
 
 def mlp_backward(
@@ -337,11 +372,13 @@ class TD3Ensemble:
         self._q1_b = [b.view(S, nc, *b.shape[1:])[:, 0] for b in self.critic.b]
         self._d_q = torch.full((S, cfg.batch_size, 1), -1.0 / cfg.batch_size)  # d(-mean_i Q_1)/dQ_1
         self._scratch: dict[str, torch.Tensor] = {}  # see _buf
+        self._layer_bufs: dict[tuple, list[torch.Tensor]] = {}  # see _bufs
 
     # -- acting -------------------------------------------------------------------------------------------------------
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """Noise-free mu(s; theta_a): obs (S, B, obs_dim) -> actions (S, B, act_dim) in [-1, 1]."""
-        return mlp_forward(self.actor.W, self.actor.b, obs, True)[-1]
+        x = member_rows(*obs.shape).copy_(obs)  # aligned per member (see member_rows)
+        return mlp_forward(self.actor.W, self.actor.b, x, True)[-1]
 
     def draw_episode_noise(self, n_steps: int) -> dict[str, torch.Tensor]:
         """All random numbers of one episode, drawn member by member from the member's own generator.
@@ -455,9 +492,15 @@ class TD3Ensemble:
 
     def _bufs(self, net: str, kind: str, E: int, B: int) -> list[torch.Tensor]:
         """Scratch (E, B, width) per layer of ``net`` (an actor or critic), "h": outputs h_1..y, "d": dL/dh_1.."""
-        sizes = (self.actor if net.startswith("actor") else self.critic).sizes
-        widths = sizes[1:] if kind == "h" else sizes[1:-1]
-        return [self._buf(f"{net}.{kind}{i}", E, B, w) for i, w in enumerate(widths)]
+        key = (net, kind, E, B)
+        if key not in self._layer_bufs:
+            sizes = (self.actor if net.startswith("actor") else self.critic).sizes
+            widths = sizes[1:] if kind == "h" else sizes[1:-1]
+            bufs = [self._buf(f"{net}.{kind}{i}", E, B, w) for i, w in enumerate(widths)]
+            if kind == "h" and net.startswith("actor"):
+                bufs[-1] = member_rows(E, B, widths[-1])  # the tanh output (see member_rows)
+            self._layer_bufs[key] = bufs
+        return self._layer_bufs[key]
 
     # -- state --------------------------------------------------------------------------------------------------------
     def state_dict(self, with_replay: bool = True) -> dict[str, Any]:
@@ -466,12 +509,12 @@ class TD3Ensemble:
             "obs_dim": self.obs_dim,
             "act_dim": self.act_dim,
             "config": self.cfg.to_dict(),
-            "actor": self.actor.flat.clone(),
-            "critic": self.critic.flat.clone(),
-            "actor_target": self.actor_target.flat.clone(),
-            "critic_target": self.critic_target.flat.clone(),
-            "actor_opt": self.actor_opt.state_dict(),
-            "critic_opt": self.critic_opt.state_dict(),
+            "actor": self.actor.pack(),
+            "critic": self.critic.pack(),
+            "actor_target": self.actor_target.pack(),
+            "critic_target": self.critic_target.pack(),
+            "actor_opt": self._opt_state(self.actor, self.actor_opt),
+            "critic_opt": self._opt_state(self.critic, self.critic_opt),
             "n_updates": self.n_updates,
             "generators": [g.get_state() for g in self.generators],
         }
@@ -479,13 +522,19 @@ class TD3Ensemble:
             st["replay"] = self.replay.state_dict()
         return st
 
+    @staticmethod
+    def _opt_state(net: StackedMLP, opt: FlatAdam) -> dict[str, Any]:
+        return {"m": net.pack(opt.m), "v": net.pack(opt.v), "step_count": opt.step_count}
+
     def load_state_dict(self, st: Mapping[str, Any]) -> None:
         if list(st["seeds"]) != list(self.seeds) or st["obs_dim"] != self.obs_dim or st["act_dim"] != self.act_dim:
             raise RisjamError(f"checkpoint is for seeds {st['seeds']}, dims ({st['obs_dim']}, {st['act_dim']})")
         for name in ("actor", "critic", "actor_target", "critic_target"):
-            getattr(self, name).flat.copy_(st[name])
-        self.actor_opt.load_state_dict(st["actor_opt"])
-        self.critic_opt.load_state_dict(st["critic_opt"])
+            getattr(self, name).unpack_(st[name])
+        for net, opt, key in ((self.actor, self.actor_opt, "actor_opt"), (self.critic, self.critic_opt, "critic_opt")):
+            net.unpack_(st[key]["m"], opt.m)
+            net.unpack_(st[key]["v"], opt.v)
+            opt.step_t.fill_(float(st[key]["step_count"]))
         self.n_updates = int(st["n_updates"])
         for g, s in zip(self.generators, st["generators"]):
             g.set_state(s)

@@ -286,7 +286,7 @@ def _write_rows(run_dir: Path, rows: list[dict], algo: str, n: int) -> None:
 
 
 def _save_policy(run_dir: Path, agent: TD3Ensemble, algo: str, n: int) -> None:
-    save_blob(run_dir / "policy.pt", {"actor": agent.actor.flat.clone(), "sizes": list(agent.actor.sizes),
+    save_blob(run_dir / "policy.pt", {"actor": agent.actor.pack(), "sizes": list(agent.actor.sizes),
                                       "seeds": list(agent.seeds), "obs_dim": agent.obs_dim, "act_dim": agent.act_dim,
                                       "hyperparameters": agent.cfg.to_dict(), "algo": algo, "n_elements": n})
 
@@ -472,7 +472,7 @@ class Policy:
         #: trained with the clock option: fly it in a ``BatchSim(clock=True)`` (the test protocol does)
         self.clock = bool(self.hyperparameters.get("clock", False))
         self._net = StackedMLP(blob["sizes"], len(self.seeds), tanh_out=True)
-        self._net.flat.copy_(blob["actor"])
+        self._net.unpack_(blob["actor"])
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """obs (S, B, obs_dim) -> actions (S, B, act_dim) float32 in [-1, 1]; S = len(self.seeds), in that order."""
