@@ -44,8 +44,11 @@ HpOpt = Annotated[Optional[List[str]], typer.Option("--hp", help=HP_HELP)]
 ProfileOpt = Annotated[str, typer.Option("--profile", help=PROFILE_HELP, show_default=False)]
 EpisodesOpt = Annotated[Optional[int], typer.Option("--episodes", help="Training episodes per seed "
                                                                         "(default: the profile's).")]
-SeedsOpt = Annotated[Optional[str], typer.Option("--seeds", help="Comma-separated seeds, e.g. 0,1,2, trained side by "
-                                                                 "side as one ensemble (default: the profile's).")]
+SeedsOpt = Annotated[Optional[str], typer.Option("--seeds", help="Seeds and ranges, e.g. 0,1,2 or 0-9, trained side "
+                                                                 "by side as one ensemble (default: the profile's).")]
+TrainWorkersOpt = Annotated[int, typer.Option("--workers", help="Processes to split the seeds over, one stack of "
+                                              "seeds and one thread each, into one run directory (per seed the same "
+                                              "numbers as one stack).")]
 RunsOutOpt = Annotated[Path, typer.Option("--out", help="Parent directory of the run directory <algo>-N<n>.")]
 ResumeOpt = Annotated[bool, typer.Option("--resume", help="Continue an interrupted run from its last checkpoint "
                                                           "(a complete run is left as it is).")]
@@ -133,10 +136,21 @@ def _positive_count(value: Optional[int], option: str, noun: str) -> None:
         raise RisjamError(f"{option} {value}: {value} is not a positive number of {noun}")
 
 
+def _seed_range(text: str) -> list[int]:
+    """A seed ``7`` or an inclusive range ``0-9``."""
+    first, sep, last = text.partition("-")
+    if not sep:
+        return [_natural(text)]
+    lo, hi = _natural(first), _natural(last)
+    if hi < lo:
+        raise ValueError(text)
+    return list(range(lo, hi + 1))
+
+
 def _seeds(text: Optional[str]) -> Optional[tuple[int, ...]]:
     if text is None:
         return None
-    seeds = _values(text, "--seeds", _natural, "a seed (an integer >= 0)")
+    seeds = [s for r in _values(text, "--seeds", _seed_range, "a seed (an integer >= 0) or a range a-b") for s in r]
     twice = next((s for i, s in enumerate(seeds) if s in seeds[:i]), None)
     if twice is not None:
         raise RisjamError(f"--seeds {text}: {twice} is given twice")
@@ -210,7 +224,7 @@ def scenario_show(
 
 
 def _train(ctx: typer.Context, algo: str, n: int, profile: str, episodes, seeds, out: Path, set_, hp, resume: bool,
-           scenario_file, label: Optional[str] = None) -> None:
+           scenario_file, label: Optional[str] = None, workers: int = 1) -> None:
     from risjam.systems.training import TrainingInterrupted, stop_on_signals, train
 
     sc, prof, hps = _scenario(set_, n, scenario_file), _profile(profile, episodes, seeds), _kv(hp, "--hp")
@@ -224,7 +238,7 @@ def _train(ctx: typer.Context, algo: str, n: int, profile: str, episodes, seeds,
         with stop_on_signals() as stop:
             run = train(algo, sc, prof, out, hp_overrides=hps, resume=resume,
                         progress="bar" if sys.stdout.isatty() else "lines", stop=stop, run_name=run_name,
-                        label=label)
+                        label=label, workers=workers)
     except TrainingInterrupted as exc:
         last = f"episode {exc.checkpoint}" if exc.checkpoint else "none yet (resuming starts at episode 1)"
         typer.echo(f"risjam: interrupted at episode {exc.episode} of {exc.total}; last checkpoint: {last}; "
@@ -252,6 +266,7 @@ def train_cmd(
     resume: ResumeOpt = False,
     scenario_file: ScenarioFileOpt = None,
     label: LabelOpt = None,
+    workers: TrainWorkersOpt = 1,
 ) -> None:
     """Train DDPG or TD3 (phases + accelerations) on the shared simulator; writes a run directory.
 
@@ -259,7 +274,8 @@ def train_cmd(
     if algo not in ("td3", "ddpg"):
         raise RisjamError(f"unknown --algo {algo!r}{did_you_mean(algo, ('td3', 'ddpg'))}: choose td3 or ddpg "
                           "(baselines: `risjam baseline`)")
-    _train(ctx, algo, n, profile, episodes, seeds, out, set_, hp, resume, scenario_file, label)
+    _positive_count(workers, "--workers", "workers")
+    _train(ctx, algo, n, profile, episodes, seeds, out, set_, hp, resume, scenario_file, label, workers)
 
 
 BASELINES = {"no-ris": "baseline1", "dinkelbach": "baseline2"}
@@ -274,8 +290,8 @@ def baseline_cmd(
     profile: ProfileOpt = DEFAULT_PROFILE,
     episodes: Annotated[Optional[int], typer.Option("--episodes", help="Training episodes per seed (default: the "
                                                     "profile's); planner: test episodes per T.")] = None,
-    seeds: Annotated[Optional[str], typer.Option("--seeds", help="Comma-separated seeds, e.g. 0,1,2, trained side by "
-                                                 "side as one ensemble (default: the profile's; not the planner).")
+    seeds: Annotated[Optional[str], typer.Option("--seeds", help="Seeds and ranges, e.g. 0,1,2 or 0-9, trained side "
+                                                 "by side as one ensemble (default: the profile's; not the planner).")
                      ] = None,
     out: RunsOutOpt = Path("runs"),
     set_: SetOpt = None,
@@ -289,6 +305,7 @@ def baseline_cmd(
     label: Annotated[Optional[str], typer.Option("--label", help="Name of this system in the tables and legends "
                                                  "(default: baseline1 / baseline2 / baseline3), e.g. a planner with "
                                                  "other --hp; the run directory becomes <label>-N<n>.")] = None,
+    workers: TrainWorkersOpt = 1,
 ) -> None:
     """Train a baseline: TD3 on accelerations only, without RIS (no-ris) or with per-slot Dinkelbach phases; or plan
     the flight with the model known (planner: --hp sets planner settings, then the test protocol runs)."""
@@ -310,7 +327,8 @@ def baseline_cmd(
     if kind not in BASELINES:
         raise RisjamError(f"unknown baseline {kind!r}{did_you_mean(kind, [*BASELINES, 'planner'])}: choose one of "
                           f"{', '.join(BASELINES)}, planner")
-    _train(ctx, BASELINES[kind], n, profile, episodes, seeds, out, set_, hp, resume, scenario_file, label)
+    _positive_count(workers, "--workers", "workers")
+    _train(ctx, BASELINES[kind], n, profile, episodes, seeds, out, set_, hp, resume, scenario_file, label, workers)
 
 
 @app.command("test")

@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -45,7 +46,7 @@ from risjam.errors import RisjamError
 from risjam.storage.blobs import blob_bytes, load_blob, save_blob
 from risjam.profiles import Profile
 from risjam.storage.rundir import DONE, provenance
-from risjam.storage.schema import TRAIN, system_name, write_table
+from risjam.storage.schema import TRAIN, read_table, system_name, write_table
 
 ALGOS = ("td3", "ddpg", "baseline1", "baseline2")
 CHECKPOINT = "checkpoints/latest.pt"
@@ -318,8 +319,14 @@ def train(
     run_name: str | None = None,
     stop: StopRequest | None = None,
     label: str | None = None,
+    workers: int = 1,
 ) -> Path:
     """Train ``algo`` on ``scenario`` for ``profile.episodes`` episodes x every seed of ``profile``; return the run dir.
+
+    ``workers`` > 1: the seeds are split into that many stacks (:func:`seed_stacks`), each trained by its own process
+    (one torch thread) as a sub-run ``.parts/seeds-<first>-<last>`` of the run dir, merged into the run dir's
+    train.csv and policy.pt when all are done (:func:`_train_split`); per seed the numbers are bit-identical to one
+    stack of all seeds on the same machine.
 
     algo: td3 | ddpg | baseline1 (TD3 without RIS) | baseline2 (TD3 on accelerations + Dinkelbach phases).
     An existing non-empty run dir raises RisjamError unless ``resume``; ``resume`` continues from the last checkpoint
@@ -332,6 +339,8 @@ def train(
     """
     if algo not in ALGOS:
         raise RisjamError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
+    if workers < 1:
+        raise RisjamError(f"--workers {workers}: need at least one worker process")
     cfg = config_for(algo, hp_overrides)
     sc = system_scenario(algo, scenario)
     n = sc.n_elements if sc.ris else 0
@@ -344,6 +353,13 @@ def train(
         raise RisjamError(f"run directory {run_dir} exists and is not empty; continue it with --resume, "
                           "or choose another --out")
     ensure_writable_dir(out_dir)
+    stacks = seed_stacks(profile.seeds, workers)
+    if resume and (run_dir / PARTS).is_dir() != (len(stacks) > 1):
+        raise RisjamError(f"cannot resume {run_dir} with --workers {workers}: it was started "
+                          + ("split into seed stacks; resume it with the same --workers" if (run_dir / PARTS).is_dir()
+                             else "as one stack; resume it without --workers"))
+    if len(stacks) > 1:
+        return _train_split(algo, sc, profile, run_dir, stacks, hp_overrides, resume, progress, stop, label, n, cfg)
 
     torch.set_num_threads(1)  # small MLPs are overhead-bound: one thread per process is fastest (and deterministic)
     sim = make_sim(algo, sc, clock=cfg.clock)
@@ -384,6 +400,147 @@ def train(
     _save_policy(run_dir, agent, algo, n)
     atomic_write_text(run_dir / DONE, time.strftime("%Y-%m-%dT%H:%M:%S") + "\n")
     return run_dir
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Several seed stacks in parallel (train(..., workers=K))
+# ---------------------------------------------------------------------------------------------------------------------
+
+PARTS = ".parts"  # the sub-runs of a split run (a dot: risjam.storage.gather.find_runs does not look inside)
+
+
+def seed_stacks(seeds: Sequence[int], workers: int) -> list[tuple[int, ...]]:
+    """``seeds`` in ``workers`` consecutive stacks of sizes differing by at most one, larger first (never empty):
+    0-9 with 2 workers -> (0..4), (5..9); 0-9 with 3 -> (0..3), (4..6), (7..9)."""
+    k = max(1, min(workers, len(seeds)))
+    q, r = divmod(len(seeds), k)
+    out, i = [], 0
+    for j in range(k):
+        m = q + (j < r)
+        out.append(tuple(seeds[i : i + m]))
+        i += m
+    return out
+
+
+def _part_name(stack: Sequence[int]) -> str:
+    return f"seeds-{stack[0]}-{stack[-1]}"
+
+
+def _part_worker(conn, args: tuple) -> None:
+    """One seed stack in its own process: train it as a sub-run; report ("done",) / ("interrupted", ...) / ("error",
+    message).  SIGINT is ignored (the parent forwards Ctrl-C once, as SIGTERM: stop after this episode)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    algo, sc, profile, parts_dir, name, hp_overrides, resume, progress, label = args
+    try:
+        with stop_on_signals() as stop:
+            conn.send(("ready",))  # SIGTERM is now "stop after this episode"
+            train(algo, sc, profile, parts_dir, hp_overrides=hp_overrides, resume=resume, progress=progress,
+                  run_name=name, stop=stop, label=label)
+        conn.send(("done",))
+    except TrainingInterrupted as exc:
+        conn.send(("interrupted", exc.signum, exc.episode, exc.checkpoint))
+    except RisjamError as exc:
+        conn.send(("error", str(exc)))
+    except BaseException as exc:  # noqa: BLE001 - a bug: reported with its type, the parent raises
+        conn.send(("error", f"{type(exc).__name__}: {_one_line(exc)}"))
+    finally:
+        conn.close()
+
+
+def _train_split(algo: str, sc, profile: Profile, run_dir: Path, stacks: list[tuple[int, ...]], hp_overrides,
+                 resume: bool, progress, stop: StopRequest | None, label: str, n: int, cfg: TD3Config) -> Path:
+    """Train each seed stack in its own process as ``run_dir/.parts/seeds-a-b`` (an ordinary, resumable run dir),
+    then merge: train.csv (rows in the one-stack order: by episode, then seed as listed), policy.pt (actors in seed
+    order), config.json and DONE last, each written atomically.  A first SIGINT/SIGTERM is forwarded once to the
+    workers (each stops after its episode, checkpointed), a second one again (they stop at once); either way
+    TrainingInterrupted names the earliest part's checkpoint."""
+    import multiprocessing
+
+    parts_dir = run_dir / PARTS
+    sim = make_sim(algo, sc, clock=cfg.clock)
+    config = _config_dict(algo, sc, profile, cfg, sim.obs_dim, sim.action_dim)
+    config.update({"label": label} if label != system_name(algo, sc.phase_bits) else {})
+    config["seed_stacks"] = [list(st) for st in stacks]
+    cfg_path = run_dir / "config.json"
+    if resume and cfg_path.exists():
+        try:
+            old = json.loads(cfg_path.read_text())
+        except ValueError as exc:
+            raise RisjamError(f"corrupt run config {cfg_path}: {_one_line(exc)}") from None
+        if old.get("seed_stacks") != config["seed_stacks"]:
+            raise RisjamError(f"cannot resume {run_dir}: it was started with seed stacks {old.get('seed_stacks')}, "
+                              f"not {config['seed_stacks']}; resume it with the same --seeds and --workers")
+        if _comparable({k: v for k, v in old.items() if k != "seed_stacks"}) != _comparable(
+                json.loads(json.dumps({k: v for k, v in config.items() if k != "seed_stacks"}, default=str))):
+            raise RisjamError(f"{cfg_path}: the run was started with another scenario/hyperparameters/profile; "
+                              "use a new run name")
+    ensure_writable_dir(parts_dir)
+    atomic_write_text(cfg_path, json.dumps(config, indent=2, default=str) + "\n")
+    mode = {True: "lines", False: False, "bar": "lines"}.get(progress, progress)  # one line stream per stack
+
+    ctx = multiprocessing.get_context("spawn")
+    procs = []
+    for st in stacks:
+        recv, send = ctx.Pipe(duplex=False)
+        args = (algo, sc, profile.replace(seeds=st), parts_dir, _part_name(st), hp_overrides,
+                resume and (parts_dir / _part_name(st)).is_dir(), mode, label)
+        p = ctx.Process(target=_part_worker, args=(send, args), name=_part_name(st))
+        p.start()
+        send.close()
+        procs.append((st, p, recv))
+    ready: set = set()
+    forwarded: dict = {}  # stack -> signals forwarded to its worker
+    reports: dict = {}
+    wanted = 0  # signals to forward: 1 after the first SIGINT/SIGTERM, 2 after the second
+    try:
+        while len(reports) < len(procs):
+            try:
+                for st, p, recv in procs:
+                    if st in reports:
+                        continue
+                    if recv.poll(0.1):
+                        msg = recv.recv()
+                        if msg[0] == "ready":
+                            ready.add(st)
+                        else:
+                            reports[st] = msg
+                    elif not p.is_alive() and not recv.poll():
+                        reports[st] = ("error", f"worker process exited with code {p.exitcode}")
+                if stop is not None and stop.signum is not None:
+                    wanted = max(wanted, 1)
+                for st, p, _ in procs:  # only to ready workers: before that SIGTERM would kill a worker outright
+                    while st in ready and st not in reports and forwarded.get(st, 0) < wanted and p.is_alive():
+                        forwarded[st] = forwarded.get(st, 0) + 1
+                        os.kill(p.pid, signal.SIGTERM)
+            except KeyboardInterrupt:  # a second signal: the workers stop at once
+                wanted = 2
+    finally:
+        for _, p, _ in procs:
+            p.join()
+    errors = [f"seeds {_part_name(st)[6:]}: {r[1]}" for st, r in reports.items() if r[0] == "error"]
+    if errors:
+        raise RisjamError(f"training {run_dir.name} failed in {'; '.join(errors)} (the other stacks' checkpoints "
+                          f"are in {parts_dir})")
+    stopped = [r for r in reports.values() if r[0] == "interrupted"]
+    if stopped:
+        signum = stop.signum if stop is not None and stop.signum is not None else stopped[0][1]
+        raise TrainingInterrupted(run_dir, int(signum), min(r[2] for r in stopped), min(r[3] for r in stopped),
+                                  profile.episodes)
+    _merge_parts(run_dir, [parts_dir / _part_name(st) for st in stacks], profile, label, n)
+    return run_dir
+
+
+def _merge_parts(run_dir: Path, parts: list[Path], profile: Profile, label: str, n: int) -> None:
+    """The parts' train.csv and policy.pt as the run dir's own, as one stack of all seeds would have written them."""
+    order = {s: i for i, s in enumerate(profile.seeds)}
+    rows = pd.concat([read_table(p / "train.csv", TRAIN) for p in parts], ignore_index=True)
+    rows = rows.assign(_o=rows["seed"].map(order)).sort_values(["episode", "_o"], kind="stable").drop(columns="_o")
+    write_table(rows.reset_index(drop=True), run_dir / "train.csv", TRAIN)
+    blobs = [load_blob(p / "policy.pt", "policy file") for p in parts]
+    merged = dict(blobs[0], actor=torch.cat([b["actor"] for b in blobs]),
+                  seeds=[s for b in blobs for s in b["seeds"]])
+    save_blob(run_dir / "policy.pt", merged)
+    atomic_write_text(run_dir / DONE, time.strftime("%Y-%m-%dT%H:%M:%S") + "\n")
 
 
 def progress_every(total: int) -> int:
