@@ -21,7 +21,8 @@ depend on it).  Contenders:
 commit's worktree), interleaved with this tree's run of the same contender, and prints new/old.  The "floor" column is
 the learner's FLOPs per seed-step (:func:`flops_per_seed_step`: every GEMM of one TD3 update, policy delay included)
 at the dense GEMM rate this core reaches on one large matrix product (measured in the same run): a contender at 0.8
-runs at 80 % of what its arithmetic alone would allow.
+runs at 80 % of what its arithmetic alone would allow.  "per CPU-s": seed-steps per CPU-second of the worker (its
+rate on a core of its own, roughly, when the machine is shared).
 Requires ``pip install stable-baselines3 sbx-rl "jax[cpu]" torch==2.13.0`` (the ``bench`` extra).
 """
 
@@ -187,7 +188,7 @@ def _versions() -> dict:
     return out
 
 
-def _run(kind: str, args: argparse.Namespace, tree: str | None) -> float | None:
+def _run(kind: str, args: argparse.Namespace, tree: str | None) -> tuple[float, float] | None:
     cmd = [sys.executable, __file__, "--worker", kind, "--steps", str(args.steps), "--warmup", str(args.warmup),
            "--N", str(args.N)]
     env = dict(os.environ, PYTHONPATH=tree) if tree else None
@@ -196,7 +197,8 @@ def _run(kind: str, args: argparse.Namespace, tree: str | None) -> float | None:
         print(f"{kind}{' (old)' if tree else ''}: failed\n{out.stderr[-2000:]}")
         return None
     res = json.loads(out.stdout.strip().splitlines()[-1])
-    return res["steps_per_s"] if not args.cpu_time else res.get("cpu_steps_per_s", res["steps_per_s"])
+    return (res["steps_per_s"] if not args.cpu_time else res.get("cpu_steps_per_s", res["steps_per_s"]),
+            res.get("cpu_steps_per_s", math.nan))
 
 
 def main() -> None:
@@ -224,25 +226,31 @@ def main() -> None:
     rate = gemm_rate(time.process_time if args.cpu_time else time.perf_counter)
     res: dict[str, float] = {}
     old: dict[str, float] = {}
+    cpu: dict[str, float] = {}
     for rnd in range(args.repeat):
         for kind in args.only:
             runs = [(None, res)] + ([(args.baseline_tree, old)] if args.baseline_tree and kind.startswith("ours") else [])
             for tree, into in runs:
-                v = _run(kind, args, tree)
-                if v is None:
+                got = _run(kind, args, tree)
+                if got is None:
                     continue
+                v, c = got
                 into[kind] = max(v, into.get(kind, 0.0))
-                print(f"round {rnd + 1}: {kind:10s}{' (old)' if tree else '      '} {v:8.0f} seed-steps/s", flush=True)
+                if tree is None:
+                    cpu[kind] = max(c, cpu.get(kind, 0.0))
+                print(f"round {rnd + 1}: {kind:10s}{' (old)' if tree else '      '} {v:8.0f} seed-steps/s"
+                      f"  ({c:.0f} per CPU-second)", flush=True)
     print(f"\nversions: {_versions()}  (N={args.N}, {args.steps} timed steps after {args.warmup} warm-up + 1 episode, "
           f"best of {args.repeat}{', per CPU-second' if args.cpu_time else ''}); learner {flops / 1e6:.1f} MFLOP per seed-step, dense GEMM {rate / 1e9:.1f} GFLOP/s "
           f"-> floor {rate / flops:.0f} seed-steps/s" + (f"; old = {args.baseline_tree}" if args.baseline_tree else ""))
-    print(f"{'contender':10s} {'steps/s':>8s} {'x SB3':>7s} {'x SBX':>7s} {'floor':>6s} {'old':>8s} {'new/old':>7s}")
+    print(f"{'contender':10s} {'steps/s':>8s} {'x SB3':>7s} {'x SBX':>7s} {'floor':>6s} {'old':>8s} {'new/old':>7s} "
+          f"{'per CPU-s':>9s}")
     for kind, v in res.items():
         r_sb3 = f"{v / res['sb3']:7.2f}" if "sb3" in res else "      -"
         r_sbx = f"{v / res['sbx']:7.2f}" if "sbx" in res else "      -"
         floor = f"{v * flops / rate:6.2f}" if kind.startswith("ours") else "     -"
         o = f"{old[kind]:8.0f} {v / old[kind]:7.2f}" if kind in old else "       -       -"
-        print(f"{kind:10s} {v:8.0f} {r_sb3} {r_sbx} {floor} {o}")
+        print(f"{kind:10s} {v:8.0f} {r_sb3} {r_sbx} {floor} {o} {cpu.get(kind, math.nan):9.0f}")
 
 
 if __name__ == "__main__":
