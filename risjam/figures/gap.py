@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 from risjam.errors import RisjamError
 from risjam.figures.data import require
 from risjam.figures.style import COLUMN_W, new_figure, style, system_style
-from risjam.figures.trajectory import _landmarks
+from risjam.figures.trajectory import draw_landmarks
 
 #: flight -> (label prefix, colour, line style); the learner's label names its system and seed
 FLIGHT_STYLE = {
@@ -39,7 +39,7 @@ def fig17(gap_flights: pd.DataFrame, landmarks: pd.DataFrame) -> Figure:
                 who = system_style(f["algo"].iloc[0], int(f["n_elements"].iloc[0])).label
                 label = f"{who}, seed {f['seed'].iloc[0]}"
             ax.plot(f["x"], f["y"], color=color, ls=ls, lw=1.1, label=label)
-        _landmarks(ax, landmarks, "xy")
+        draw_landmarks(ax, landmarks, "xy")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_aspect("equal", adjustable="datalim")

@@ -90,7 +90,7 @@ def path_labels(trajs: dict[tuple[str, int], pd.DataFrame],
     return out
 
 
-def _landmarks(ax: Axes, landmarks: pd.DataFrame, dims: str) -> None:
+def draw_landmarks(ax: Axes, landmarks: pd.DataFrame, dims: str) -> None:
     """Mark the landmarks present (``dims`` = "xy" or "xyz")."""
     for name, kw in LANDMARK_STYLE.items():
         row = landmarks[landmarks["name"] == name]
@@ -130,7 +130,7 @@ def fig5(test_steps: pd.DataFrame, landmarks: pd.DataFrame, duration_s: float | 
                     label=labels[key] + _seed_note(per_seed[key]))
             for other in _other_seeds(per_seed[key]):
                 ax.plot(other["x"], other["y"], other["z"], color=s.color, ls=s.linestyle, lw=0.5, alpha=0.4)
-        _landmarks(ax, landmarks, "xyz")
+        draw_landmarks(ax, landmarks, "xyz")
         z0 = ground_level(landmarks)
         if z0 is not None:  # the ground plane z = z_min under the flights
             (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
@@ -168,7 +168,7 @@ def fig6(test_steps: pd.DataFrame, landmarks: pd.DataFrame, duration_s: float | 
             for other in _other_seeds(per_seed[key]):
                 ax_xy.plot(other["x"], other["y"], color=s.color, ls=s.linestyle, lw=0.5, alpha=0.4)
                 ax_z.plot(other["t"], other["z"], color=s.color, ls=s.linestyle, lw=0.5, alpha=0.4)
-        _landmarks(ax_xy, landmarks, "xy")
+        draw_landmarks(ax_xy, landmarks, "xy")
         ax_xy.set_xlabel("x (m)")
         ax_xy.set_ylabel("y (m)")
         ax_xy.set_aspect("equal", adjustable="datalim")
