@@ -753,7 +753,7 @@ app.add_typer(results_app, name="results")
 def results_compact_cmd(
     directory: Annotated[Path, typer.Argument(help="A results directory (e.g. results), converted in place.")],
 ) -> None:
-    """Convert a results directory in place to the light layout, changing no number: every CSV over 64 KiB becomes
+    """Convert a results directory in place to the light layout, changing no number: every CSV over 32 KiB becomes
     .csv.gz (removed only after it reads back equal), and the gathered train / test tables at its top are removed
     once they equal what is gathered from its runs/ (listed in gathered.json)."""
     import time

@@ -236,7 +236,7 @@ def validate(df: pd.DataFrame, table: Table, where: str = "") -> pd.DataFrame:
 
 #: a table whose CSV text is larger than this (bytes) is written gzip-compressed, as ``<name>.csv.gz``: the large
 #: test and training tables of a paper-size run (a repository's size limits), never the small ones of a smoke run
-COMPRESS_ABOVE = 64 * 1024
+COMPRESS_ABOVE = 32 * 1024
 GZ = ".gz"
 
 
