@@ -216,7 +216,9 @@ def test_gap_split_table_recomputed_from_the_raw_csvs():
 def test_fig17_draws_the_three_flights_from_the_table():
     from risjam.figures.gap import fig17
 
-    flights = pd.read_csv(RESULTS / "gap_flights.csv")
+    from risjam.storage.schema import GAP_FLIGHTS, read_table
+
+    flights = read_table(RESULTS / "gap_flights.csv", GAP_FLIGHTS)  # stored as .csv.gz
     marks = pd.read_csv(RESULTS / "landmarks.csv")
     assert set(flights.flight) == {"rate-plan", "return-plan", "learner"}
     fig = fig17(flights, marks)
