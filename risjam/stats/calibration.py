@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 import pandas as pd
 
-from risjam.stats.statistics import CI_LEVEL, tail_probability
+from risjam.stats.statistics import CI_LEVEL, resample_counts, tail_probability
 
 #: episodes per simulated seed (noise rescaled to the data's standard error of a seed mean)
 SIM_EPISODES = 50
@@ -134,9 +134,7 @@ def bootstrap_rejects(a: np.ndarray, b: np.ndarray | None, rng: np.random.Genera
     As :func:`statistics.contrast_stats`: one episode resampling (counts) shared by every seed and system, then each
     system's seeds resampled with replacement, independently per system."""
     trials, seeds, episodes = a.shape
-    idx = rng.integers(0, episodes, size=(n_boot, episodes))
-    counts = np.zeros((n_boot, episodes))
-    np.add.at(counts, (np.arange(n_boot)[:, None], idx), 1.0)
+    counts = resample_counts(rng, episodes, n_boot)
     q = tail_probability(level)
     out = np.zeros(trials, bool)
     for lo in range(0, trials, chunk):

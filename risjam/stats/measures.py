@@ -18,7 +18,7 @@ from risjam.stats.statistics import (BOOT_SEED, COLLAPSE_COLUMN, COLLAPSE_SATURA
                                      FROZEN_SHARE, IDENTICAL_M, N_BOOT, Term, at_duration,
                                      bootstrap_side, contrast_stats, convergence_stats, episode_counts, is_learned,
                                      ols_slope, percentile_ci, spearman, system_label)
-from risjam.storage.schema import TRAIN
+from risjam.storage.schema import COLLAPSE, TRAIN
 
 PAPER_MAX_EPISODE = {"td3 N=20": 654, "td3 N=40": 477, "ddpg N=20": 1607, "ddpg N=40": 2995,
                      "baseline1 N=0": 280, "baseline2 N=20": 1752}
@@ -317,6 +317,4 @@ def frozen_flights(steps: pd.DataFrame, duration_s: float = T_NOMINAL) -> pd.Dat
                 if (a, n, s) != (r["algo"], r["n_elements"], r["seed"]) and q.shape == me.shape
                 and float(np.abs(q - me).max()) < IDENTICAL_M]
         r["identical_to"] = "; ".join(same)
-    from risjam.storage.schema import COLLAPSE
-
     return pd.DataFrame(rows, columns=list(COLLAPSE.columns))

@@ -186,22 +186,17 @@ def gap_markdown(gap: pd.DataFrame, standoff: pd.DataFrame | None = None) -> str
 def all_tables(results: str | Path, n_boot: int = N_BOOT) -> dict[str, object]:
     """Every table the report is made of, once: :func:`compute`'s verdict tables, the stand-off table
     (:func:`standoff_of`), the validity findings (:func:`validity_tables`) and ``ris_proximity``
-    (:func:`proximity`); an entry is None where its inputs are absent."""
+    (:func:`proximity`) and ``collapse`` (``measures.frozen_flights``); an entry is None where its inputs are absent."""
     tables = compute(results, n_boot)
     tables["standoff"] = standoff_of(results)
     tables.update(validity_tables(results, tables, n_boot))
-    tables["ris_proximity"] = proximity(results)
-    tables["collapse"] = collapse_of(results)
-    return tables
-
-
-def collapse_of(results: str | Path) -> pd.DataFrame | None:
-    """The test-time collapse rule (``measures.frozen_flights``) on the gathered trajectories; None without them."""
     from risjam.stats.measures import frozen_flights
     from risjam.storage.gather import gathered_table
 
-    steps = gathered_table(Path(results), "test_steps")
-    return None if steps is None else frozen_flights(steps)
+    steps = gathered_table(Path(results), "test_steps")  # read once: the proximity and the collapse tables
+    tables["ris_proximity"] = proximity(results, steps)
+    tables["collapse"] = None if steps is None else frozen_flights(steps)
+    return tables
 
 
 def gap_split_markdown(results: str | Path) -> str:
@@ -372,9 +367,10 @@ def validity_markdown(effects: pd.DataFrame | None, vclaims: pd.DataFrame | None
     return text
 
 
-def proximity(results: str | Path) -> pd.DataFrame | None:
-    """Where each system earns its rate: ``findings.ris_proximity`` of the gathered per-slot test trajectories at the
-    nominal jammer, with q_R from ``landmarks.csv``; None without either table."""
+def proximity(results: str | Path, steps: pd.DataFrame | None = None) -> pd.DataFrame | None:
+    """Where each system earns its rate: ``findings.ris_proximity`` of the gathered per-slot test trajectories
+    (``steps``, read from ``results`` when not given) at the nominal jammer, with q_R from ``landmarks.csv``; None
+    without either table."""
     from risjam.storage.gather import gathered_table
     from risjam.storage.schema import LANDMARKS, has_table, read_table
 
@@ -382,7 +378,7 @@ def proximity(results: str | Path) -> pd.DataFrame | None:
     if not has_table(results / "landmarks.csv"):
         return None
     ris = read_table(results / "landmarks.csv", LANDMARKS).set_index("name")
-    steps = gathered_table(results, "test_steps")
+    steps = gathered_table(results, "test_steps") if steps is None else steps
     if steps is None or "ris" not in ris.index:
         return None
     return fd.ris_proximity(steps, ris.loc["ris", ["x", "y", "z"]].to_numpy(float))

@@ -109,7 +109,7 @@ def contrast_stats(side_a: Sequence[Term], side_b: Sequence[Term], direction: in
     (a learned term with one seed makes the CI unbounded); stage 2 is in the terms' replicates.  ``direction``: +1 if
     the paper says A > B, -1 if A < B; ``key`` seeds the stage-1 generator.
     """
-    terms = [*side_a, *[Term(t.system, -t.weight, t.point, t.replicates, t.learned) for t in side_b]]
+    terms = _signed(side_a, side_b)
     n_boot = n_boot or min(t.replicates.shape[0] for t in terms)
     rng = np.random.default_rng([BOOT_SEED, zlib.crc32(key.encode())])
     boot = bootstrap_side(terms, n_boot, rng)
@@ -173,7 +173,12 @@ def verdict(lo: float, hi: float, direction: int, words: tuple[str, str, str] = 
 
 def episode_counts(duration: float, n_episodes: int, n_boot: int) -> np.ndarray:
     """Resampling counts (n_boot, E) of the test episodes at T; shared by every system and seed (paired bootstrap)."""
-    rng = np.random.default_rng([BOOT_SEED, int(round(duration * 1e6)), n_episodes])
+    return resample_counts(np.random.default_rng([BOOT_SEED, int(round(duration * 1e6)), n_episodes]), n_episodes,
+                           n_boot)
+
+
+def resample_counts(rng: np.random.Generator, n_episodes: int, n_boot: int) -> np.ndarray:
+    """(n_boot, E) counts of E episodes drawn with replacement, n_boot times: replicate means are counts @ x / E."""
     idx = rng.integers(0, n_episodes, size=(n_boot, n_episodes))
     counts = np.zeros((n_boot, n_episodes))
     np.add.at(counts, (np.arange(n_boot)[:, None], idx), 1.0)
