@@ -766,6 +766,23 @@ def results_compact_cmd(
                f"removed, {len(done.kept)} kept, in {time.monotonic() - start:.1f} s")
 
 
+@results_app.command("diagnose-collapse")
+@user_errors
+def results_diagnose_collapse_cmd(
+    directory: Annotated[Path, typer.Argument(help="A results directory with gathered.json (e.g. results).")],
+) -> None:
+    """Why learned seeds collapse: fly every learned run's final actors on the training mission and write
+    DIRECTORY/collapse_diagnosis.csv (saturation, slots whose request the mobility model applies as zero, the bound
+    held there, and how much exploration would move the UAV under each envelope_rule)."""
+    import time
+
+    from risjam.protocol.collapse import write_diagnosis
+
+    start = time.monotonic()
+    path = write_diagnosis(directory)
+    typer.echo(f"wrote {path} in {time.monotonic() - start:.1f} s")
+
+
 def main() -> None:  # pragma: no cover
     app()
 

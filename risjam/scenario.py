@@ -75,6 +75,7 @@ class Scenario:
     v_start_speed: float
     v_start_heading: str
     z_min_m: float
+    envelope_rule: str
     # time and reward
     delta: float
     horizon_s: float
@@ -168,7 +169,7 @@ ALIASES = ("N",)  # N=40 -> n_x=5, n_y=8 (the paper's 5 x N/5 arrays)
 
 _CHOICES = {"ris_geometry": ("paper", "xz"), "aoa_sign": ("paper", "consistent"), "ju_rician": ("bs", "jammer"),
             "ris_fading": ("episode", "slot"), "test_slots": ("paper", "fixed_delta"),
-            "jammer_motion": ("static", "gauss_markov", "patrol")}
+            "jammer_motion": ("static", "gauss_markov", "patrol"), "envelope_rule": ("scale", "project")}
 
 
 def _validate(s: Scenario) -> None:
@@ -361,7 +362,7 @@ LEGACY_VALUES: dict[str, Any] = {"z_min_m": -1e9, "ris_fading": "slot", "aoa_sig
                                  "test_slots": "fixed_delta", "phase_bits": 0, "jammer_motion": "static",
                                  "jammer_speed_mps": 5.0, "jammer_memory": 0.7, "jammer_patrol_radius_m": 20.0,
                                  "ris_min_distance_m": 0.0, "evm": 0.0,
-                                 "bs_min_distance_m": 0.0, "jammer_min_distance_m": 0.0}
+                                 "bs_min_distance_m": 0.0, "jammer_min_distance_m": 0.0, "envelope_rule": "scale"}
 
 
 def scenario_from_record(record: Mapping[str, Any]) -> Scenario:

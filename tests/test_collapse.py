@@ -61,3 +61,79 @@ def test_committed_collapse_rule_names_the_identical_flights_and_no_steering_see
     assert {k for k, s in zip(key, df.identical_to) if s} == IDENTICAL
     shares = dict(zip(key, df.frozen_share))
     assert min(shares[k] for k in named) >= 0.8 and max(v for k, v in shares.items() if k not in named) <= 0.4
+
+
+# --------------------------------------------------------------------------------- why: risjam.protocol.collapse
+def _constant_actor_run(tmp_path: Path, accel: dict[int, list[float]]) -> Path:
+    """A results directory whose one learned run's actors output a constant action per seed: phases 0, the given
+    acceleration request (in [-1, 1]^3).  Built from the golden training run with its last layer replaced (weights
+    0, bias atanh(action)), so it is a real policy.pt flown by the real test-time code."""
+    import json
+
+    import torch
+
+    from risjam.storage.blobs import load_blob, save_blob
+    from risjam.systems.td3 import StackedMLP
+    from risjam.systems.training import golden_run
+
+    run = golden_run(tmp_path / "runs")
+    blob = load_blob(run / "policy.pt", "policy")
+    net = StackedMLP(blob["sizes"], len(blob["seeds"]), tanh_out=True)
+    net.unpack_(blob["actor"])
+    with torch.no_grad():
+        net.W[-1].zero_()
+        for i, seed in enumerate(blob["seeds"]):
+            target = torch.zeros(blob["act_dim"], dtype=net.b[-1].dtype)
+            target[-3:] = torch.tensor(accel[seed], dtype=target.dtype)
+            net.b[-1][i].copy_(torch.atanh(target.clamp(-0.999999, 0.999999)).reshape(net.b[-1][i].shape))
+    blob["actor"] = net.pack()
+    save_blob(run / "policy.pt", blob)
+    (tmp_path / "gathered.json").write_text(json.dumps({"runs": [{"run": str(run.relative_to(tmp_path)),
+                                                                  "test": None}]}))
+    return run
+
+
+def test_diagnosis_reads_the_v_min_lock_and_agrees_with_the_flight(tmp_path):
+    """Seed 0 brakes at full saturation from the V_min start (every axis against V_0, which points at q_F): under
+    "scale" no slot applies any of it; seed 1 accelerates gently and is never dead.  The dead share is checked
+    against the flight itself, flown independently through BatchSim (applied acceleration = ΔV/δ)."""
+    from risjam.protocol.collapse import diagnose
+    from risjam.scenario import scenario_from_record
+    from risjam.storage.rundir import read_config
+    from risjam.systems.training import load_policy, make_sim
+
+    run = _constant_actor_run(tmp_path, {0: [-1.0, -1.0, -1.0], 1: [0.2, 0.2, 0.2]})
+    df = diagnose(tmp_path).set_index("seed")
+    sc = scenario_from_record(read_config(run)["scenario"])
+    policy = load_policy(run)
+    sim = make_sim("td3", sc)
+    obs, v_prev, dead = sim.reset([(2**31 - 1, 0)] * 2), sim.v.copy(), np.zeros(2)
+    for _ in range(sc.n_steps):
+        res = sim.step(policy.act(obs.reshape(2, 1, -1)).reshape(2, -1))
+        dead += np.abs((res.velocity - v_prev) / sc.delta).max(axis=1) < 1e-9
+        obs, v_prev = res.obs, res.velocity.copy()
+    np.testing.assert_allclose(df.dead_share.to_numpy(), dead / sc.n_steps, atol=1e-12)
+    assert df.dead_share[0] == 1.0 and df.dead_share[1] == 0.0
+    assert df.lock[0] == "v_min" and df.lock[1] == "none"
+    assert df.accel_saturation[0] == 1.0 and df.accel_saturation[1] == 0.0
+    assert df.mean_speed[0] == pytest.approx(sc.v_min)
+    assert df.live_noise[0] < 0.1 and df.live_noise_project[0] > 0.95  # the rule, not the noise, holds it
+    assert df.noise_kept[0] == pytest.approx(0.5, abs=0.05) and df.noise_kept[1] > 0.9  # half the noise clipped
+
+
+def test_committed_diagnosis_explains_every_collapsed_seed():
+    """On the committed table: every seed the collapse rule names sits on a bound with most slots dead and is
+    saturated; no other seed is dead in half its slots; "project" would let the exploration move every one."""
+    from risjam.storage.schema import COLLAPSE, COLLAPSE_DIAGNOSIS, has_table, read_table
+
+    if not has_table(RESULTS / "collapse_diagnosis.csv"):
+        pytest.skip("no committed collapse_diagnosis.csv")
+    diag = read_table(RESULTS / "collapse_diagnosis.csv", COLLAPSE_DIAGNOSIS)
+    rule = read_table(RESULTS / "collapse.csv", COLLAPSE)
+    both = rule.merge(diag, on=["algo", "n_elements", "seed"])
+    assert len(both) == len(rule) == len(diag)
+    c, o = both[both.collapsed], both[~both.collapsed]
+    assert set(zip(c.algo, c.n_elements, c.seed)) == IDENTICAL | FROZEN_UNIQUE
+    assert (c.dead_share >= 0.8).all() and (o.dead_share < 0.5).all()
+    assert set(c.lock) <= {"v_min", "pitch", "floor"} and (c.accel_saturation >= 0.95).all()
+    assert (both.live_noise_project >= 0.99).all()

@@ -376,3 +376,119 @@ def test_compiled_step_equals_the_vectorised_formulation(pitch):
     assert (~_np_safe(q + v * sc.delta, v, sc)).sum() > n // 20  # many rows really exercise the blend
     for got, want in zip(mobility.step(q, v, a_req, sc), ref):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# envelope_rule = "project": the feasible part of a request that breaks (1e)-(1f)
+# ---------------------------------------------------------------------------------------------------------------------
+SC_PROJECT = SC.replace(envelope_rule="project")
+SC_PROJECT_FLOOR = SC_FLOOR.replace(envelope_rule="project")
+
+
+def _nearest_feasible_bruteforce(u, sc):
+    """The feasible velocity nearest to u by grid search over (speed, pitch, azimuth), zoomed in five times around
+    the best grid point; nothing of the code's geometric argument (heading kept, pitch clamped first) is used."""
+    lim = sc.pitch_max_rad
+    lo, hi = np.array([sc.v_min, -lim, -math.pi]), np.array([sc.v_max, lim, math.pi])
+    best = None
+    for _ in range(6):
+        g = [np.linspace(lo[k], hi[k], 61) for k in range(3)]
+        sp, el, az = np.meshgrid(*g, indexing="ij")
+        pts = np.stack([sp * np.cos(el) * np.cos(az), sp * np.cos(el) * np.sin(az), sp * np.sin(el)], -1)
+        d = np.linalg.norm(pts - u, axis=-1)
+        i = np.unravel_index(np.argmin(d), d.shape)
+        best = (float(d[i]), pts[i])
+        step = (hi - lo) / 60
+        centre = np.array([g[0][i[0]], g[1][i[1]], g[2][i[2]]])
+        lo = np.maximum(centre - 3 * step, [sc.v_min, -lim, -10.0])
+        hi = np.minimum(centre + 3 * step, [sc.v_max, lim, 10.0])
+    return best
+
+
+PROJECTION_TARGETS = [[1.0, 0.5, 0.2], [0.3, -0.2, 5.0], [10.0, 3.0, 30.0], [-20.0, 1.0, -25.0], [50.0, 10.0, 5.0],
+                      [30.0, 30.0, 60.0], [0.1, 0.0, -0.05], [-1.2, -1.0, 1.1], [1.9, 0.0, 0.0], [3.0, 2.0, 2.2]]
+
+
+@pytest.mark.parametrize("u", PROJECTION_TARGETS)
+def test_projection_is_the_nearest_feasible_velocity(u):
+    u = np.array(u, dtype=float)
+    got = mobility.project_velocity(u[None, :], np.array([[1.0, 0.0, 0.0]]), SC)[0]
+    check_velocity(got, SC)
+    ref_dist, _ = _nearest_feasible_bruteforce(u, SC)
+    assert abs(float(np.linalg.norm(got - u)) - ref_dist) <= 1e-6 * max(1.0, ref_dist), (got, ref_dist)
+
+
+@SETTINGS
+@given(v=feasible_velocity(), a_req=requested_accel, q=st.tuples(*[st.floats(-300, 300)] * 3).map(np.array))
+def test_project_keeps_constraints_and_kinematics(v, a_req, q):
+    q1, v1, a = mobility.step(q[None, :], v[None, :], a_req[None, :], SC_PROJECT)
+    check_velocity(v1[0], SC_PROJECT)
+    assert_kinematics(q, v, a[0], q1[0], v1[0], SC_PROJECT)
+
+
+def test_project_applies_a_feasible_request_as_scale_does():
+    """Where the clipped request keeps (1e)-(1f) (and the floor is out of reach) the two rules apply the same."""
+    rng = np.random.default_rng(7)
+    n = 5000
+    sp, el, az = rng.uniform(3, 39, n), rng.uniform(-0.45, 0.45, n), rng.uniform(0, 7, n)
+    v = np.stack([sp * np.cos(el) * np.cos(az), sp * np.cos(el) * np.sin(az), sp * np.sin(el)], 1)
+    q = np.tile([0.0, 0.0, 500.0], (n, 1))
+    a_req = rng.uniform(-2, 2, (n, 3))
+    ok = np.array([exactly_feasible(x, SC, margin=1e-6) for x in v + a_req * SC.delta])
+    assert ok.mean() > 0.9
+    for got, want in zip(mobility.step(q[ok], v[ok], a_req[ok], SC_PROJECT), mobility.step(q[ok], v[ok], a_req[ok], SC)):
+        np.testing.assert_array_equal(got, want)
+
+
+def _boundary_states(kind, n, rng, sc):
+    """n feasible states on a boundary of the envelope with saturated (corner) requests: at V_min, at the pitch
+    limit, or level at the floor."""
+    az = rng.uniform(0, 2 * math.pi, n)
+    if kind == "v_min":
+        sp, el, z = np.full(n, sc.v_min), rng.uniform(-0.5, 0.5, n) * sc.pitch_max_rad, 500.0
+    elif kind == "pitch":
+        sp, el, z = rng.uniform(sc.v_min, sc.v_max, n), np.full(n, sc.pitch_max_rad * (1 - 1e-12)), 500.0
+    else:
+        sp, el, z = rng.uniform(sc.v_min, sc.v_max, n), np.zeros(n), sc.z_min_m
+    v = np.stack([sp * np.cos(el) * np.cos(az), sp * np.cos(el) * np.sin(az), sp * np.sin(el)], 1)
+    q = np.column_stack([np.zeros(n), np.zeros(n), np.full(n, z)])
+    return q, v, rng.choice([-sc.a_max, sc.a_max], (n, 3))
+
+
+@pytest.mark.parametrize("kind", ["v_min", "pitch", "floor"])
+def test_project_ends_the_dead_zone_of_scale(kind):
+    """Corner requests on a boundary: "scale" applies nothing to a large share (the collapse's absorbing states),
+    "project" to almost none, and what it applies goes the requested way (positive inner product), within (1d)-(1f)
+    and the safe set."""
+    rng = np.random.default_rng({"v_min": 1, "pitch": 2, "floor": 3}[kind])
+    q, v, a_req = _boundary_states(kind, 4000, rng, SC_FLOOR)
+    dead = lambda a: np.abs(a).max(axis=1) < 1e-9  # noqa: E731
+    _, _, a_scale = mobility.step(q, v, a_req, SC_FLOOR)
+    q1, v1, a_proj = mobility.step(q, v, a_req, SC_PROJECT_FLOOR)
+    assert dead(a_scale).mean() > 0.3
+    assert dead(a_proj).mean() < 0.05
+    live = ~dead(a_proj)
+    assert np.all(np.sum(a_proj[live] * a_req[live], axis=1) > 0)
+    for i in range(len(v)):
+        check_velocity(v1[i], SC_FLOOR)
+        assert_kinematics(q[i], v[i], a_proj[i], q1[i], v1[i], SC_FLOOR)
+    assert np.all(q1[:, 2] >= SC_FLOOR.z_min_m - 1e-12)
+    assert np.all(mobility.safe(q1, v1, SC_FLOOR))
+
+
+@settings(max_examples=30, deadline=None)
+@given(v=feasible_velocity(SC_FLOOR), height=st.floats(0.0, 150.0), seed=st.integers(0, 2**31),
+       kind=st.sampled_from(["dive", "dive_and_brake_late", "slow_dive", "random"]))
+def test_project_never_crosses_the_floor(v, height, seed, kind):
+    """The floor's guarantee holds under "project" too: 400 adversarial slots from inside the envelope."""
+    sc = SC_PROJECT_FLOOR
+    q = np.array([[0.0, 0.0, sc.z_min_m + _continuous_margin(v, sc) + height]])
+    v = v[None, :].copy()
+    rng = np.random.default_rng(seed)
+    for t in range(400):
+        q1, v1, a = mobility.step(q, v, _adversary(kind, rng, t)[None, :], sc)
+        assert q1[0, 2] >= sc.z_min_m - 1e-9, (t, q1, v1)
+        assert q1[0, 2] - sc.z_min_m >= _continuous_margin(v1[0], sc) - 1e-6
+        check_velocity(v1[0], sc)
+        assert_kinematics(q[0], v[0], a[0], q1[0], v1[0], sc)
+        q, v = q1, v1

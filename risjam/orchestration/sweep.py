@@ -20,7 +20,8 @@ test episodes, and the median finishing distance (the ζ calibration rule's stat
 The planner (Baseline 3, ``--systems baseline3-N20``) is swept like a learner over its settings
 (:class:`~risjam.systems.planner.PlannerConfig`, e.g. ``--grid ris_standoff_m=1,5,10,20``): a job plans every T
 (``risjam.systems.untrained.planner_run_dir``: config.json, plans/, no checkpoints) and runs the test protocol;
-``timing.json`` beside them records the seconds of each plan and of the test.  A point's planner keys cannot change a
+``timing.json`` beside them records the seconds of each plan and of the test; a learner's ``timing.json`` records the
+seconds of its training (the whole seed ensemble) and of its test.  A point's planner keys cannot change a
 learned system, nor its TD3 keys the planner: such a (system, point) is skipped.
 """
 
@@ -199,9 +200,17 @@ def sweep_job(algo: str, n: int, scenario_overrides: dict, hp_overrides: dict, p
     parent = Path(run_parent)
     if _system_kind(algo) == "planner":
         return _planner_job(scenario, hp_overrides, prof, durations_s, parent)
+    resumed = (parent / "checkpoints").is_dir()  # a run that an earlier invocation started
+    t0 = time.monotonic()
     run = train(algo, scenario, prof, parent.parent, hp_overrides=hp_overrides, resume=True, progress=False,
                 run_name=parent.name)
+    train_s = time.monotonic() - t0  # this invocation's only, if resumed
+    t0 = time.monotonic()
     evaluate(run, durations_s, prof.test_episodes, None, prof.trajectory_episodes, run / "test")
+    test_s = time.monotonic() - t0
+    atomic_write_text(run / "timing.json", json.dumps({"train_s": train_s, "test_s": test_s, "resumed": resumed,
+                                                       "seeds": len(prof.seeds), "episodes": prof.episodes},
+                                                      indent=2) + "\n")
     mark_complete(run / "test")
     return str(run)
 

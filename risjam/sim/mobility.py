@@ -5,6 +5,17 @@ velocity V + s A δ satisfies (1e) V_min <= ||V|| <= V_max and (1f) |V_z| / ||V|
 (the current velocity is), so (1a), (1c)-(1f) hold simultaneously for the *applied* acceleration s·A, which is
 returned.  Clipping the velocity afterwards instead would break (1a)/(1c).
 
+That is the scenario key ``envelope_rule = "scale"`` (the committed runs').  It is all or nothing along the request:
+a request that breaks (1e) or (1f) for every s > 0 -- braking at V_min, climbing at the pitch limit -- is applied as
+s = 0, whatever its other components ask, so the action has no effect at all.  A saturated actor stuck there sees
+the same transition for every action and gets no gradient to leave: the committed collapsed seeds fly at V_min or at
+the pitch limit (``risjam.protocol.collapse``).  ``envelope_rule = "project"`` applies the feasible part of the
+request instead: when V + A δ breaks (1e)-(1f), that target velocity is replaced by its nearest feasible velocity
+(:func:`project_velocity`: pitch clamped to ±ϑ in its vertical plane, then speed clamped to [V_min, V_max]),
+alternated with the (1d) box around V until the point is in both (the corner where the box cuts the envelope), and
+the acceleration (V' - V)/δ is then scaled as above, which keeps (1a), (1c)-(1f) exact whatever the iteration left.
+Braking at V_min then still turns the UAV; a descent request at the floor keeps its horizontal part (below).
+
 Each constraint is a quadratic inequality in s; its boundary points are the real roots in [0, 1].  The largest
 feasible s is therefore among {0, 1, roots}: all are evaluated at once and the largest feasible one is kept.
 
@@ -16,7 +27,9 @@ slot: it keeps (1d)-(1f) (per-axis |ΔV| <= ||V|| Δ <= A_max δ, speed unchange
 set into itself (trapezoidal height loss of a convex sin <= the continuous one; the last partial slot loses at most
 A_max δ²/2, the margin's constant).  When the scaled request s·A would leave the safe set, the applied acceleration is
 λ s·A + (1 - λ) A_pull-up with the largest λ found by bisection that keeps (1e), (1f) and the safe set (λ = 0 always
-does).  So (1a), (1c)-(1f) and z >= z_min hold together for every request, with a feasible continuation from every
+does).  Under ``"project"``, a level or climbing UAV (V_z >= 0) first has its vertical request raised to
+max(A_z, -V_z/δ), which ends the slot with V_z >= 0 above z (so inside the safe set), and is scaled for (1e)-(1f)
+again; only what is still unsafe is blended with the pull-up.  So (1a), (1c)-(1f) and z >= z_min hold together for every request, with a feasible continuation from every
 reached state.
 
 The step is compiled (numba, one scalar loop per row): the constraint algebra above is a handful of flops per UAV, so
@@ -35,6 +48,7 @@ from risjam.scenario import Scenario
 
 _TOL = 1e-9  # relative slack in the feasibility check (roots are boundary points, exact up to rounding)
 _BISECTION_ITERS = 30  # λ to 1e-9 of the blend with the pull-up
+_PROJECTION_ITERS = 20  # alternating projections (feasible set, then (1d) box); the scale rule catches the rest
 
 
 # ----------------------------------------------------------------------------------------------- scalar physics (row)
@@ -121,20 +135,70 @@ def _scale(v: np.ndarray, w: np.ndarray, v_min: float, v_max: float, sin_p: floa
 
 
 @njit(cache=True, error_model="numpy")
-def _step_rows(q, v, a_req, a_max, delta, v_min, v_max, sin_p, z_min, q_out, v_out, a_out) -> None:
-    """mobility.step on rows (B, 3): clip (1d), scale for (1e)-(1f), blend with the pull-up to stay safe, (1a), (1c)."""
+def _project(u: np.ndarray, v: np.ndarray, v_min: float, v_max: float, sin_p: float, out: np.ndarray) -> None:
+    """out <- the feasible velocity nearest to u: pitch clamped to ±ϑ in u's vertical plane (u's heading, else v's,
+    else +x), then speed clamped to [V_min, V_max].  The feasible set is an annular sector in (speed, pitch) about the
+    z axis, so the nearest point keeps the heading, lies on the boundary ray when the pitch is out of range (for every
+    speed the distance grows with the angle), and is that ray's point clamped to the speed range."""
+    horiz = math.sqrt(u[0] * u[0] + u[1] * u[1])
+    sp = _norm3(u[0], u[1], u[2])
+    if horiz > 0:
+        hx, hy = u[0] / horiz, u[1] / horiz
+    else:
+        vh = math.sqrt(v[0] * v[0] + v[1] * v[1])
+        hx, hy = (v[0] / vh, v[1] / vh) if vh > 0 else (1.0, 0.0)
+    pitch = math.atan2(u[2], horiz)
+    lim = math.asin(sin_p)
+    if abs(pitch) > lim:
+        sp = sp * math.cos(abs(pitch) - lim)
+        pitch = lim if pitch > 0 else -lim
+    if sp == 0.0:  # u = 0: v's direction
+        vs = _norm3(v[0], v[1], v[2])
+        for k in range(3):
+            out[k] = v[k] / vs * v_min
+        return
+    sp = min(max(sp, v_min), v_max)
+    c = sp * math.cos(pitch)
+    out[0], out[1], out[2] = hx * c, hy * c, sp * math.sin(pitch)
+
+
+@njit(cache=True, error_model="numpy")
+def _step_rows(q, v, a_req, a_max, delta, v_min, v_max, sin_p, z_min, project, q_out, v_out, a_out) -> None:
+    """mobility.step on rows (B, 3): clip (1d), project (``project``) and scale for (1e)-(1f), keep or blend with the
+    pull-up to stay safe, (1a), (1c)."""
     d2 = delta * delta
     a, a_up, cand, w = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    qn, vn = np.empty(3), np.empty(3)
+    qn, vn, u = np.empty(3), np.empty(3), np.empty(3)
     for i in range(q.shape[0]):
         for k in range(3):
             a[k] = min(max(a_req[i, k], -a_max), a_max)
             w[k] = a[k] * delta
+        if project and not _feasible(v[i, 0] + w[0], v[i, 1] + w[1], v[i, 2] + w[2], v_min, v_max, sin_p, _TOL):
+            for k in range(3):
+                u[k] = v[i, k] + w[k]
+            for _ in range(_PROJECTION_ITERS):  # alternate: nearest feasible velocity, then the (1d) box around V
+                _project(u, v[i], v_min, v_max, sin_p, vn)
+                for k in range(3):
+                    u[k] = min(max(vn[k], v[i, k] - a_max * delta), v[i, k] + a_max * delta)
+                if _feasible(u[0], u[1], u[2], v_min, v_max, sin_p, _TOL):
+                    break
+            for k in range(3):
+                a[k] = min(max((u[k] - v[i, k]) / delta, -a_max), a_max)
+                w[k] = a[k] * delta
         s = _scale(v[i], w, v_min, v_max, sin_p)
         for k in range(3):
             a[k] = s * a[k]
             qn[k] = q[i, k] + v[i, k] * delta + 0.5 * a[k] * d2
             vn[k] = v[i, k] + a[k] * delta
+        if project and v[i, 2] >= 0 and not _safe(qn[2], vn[0], vn[1], vn[2], z_min, a_max, delta):
+            a[2] = max(a[2], -v[i, 2] / delta)  # end the slot level or climbing: inside the safe set
+            for k in range(3):
+                w[k] = a[k] * delta
+            s = _scale(v[i], w, v_min, v_max, sin_p)
+            for k in range(3):
+                a[k] = s * a[k]
+                qn[k] = q[i, k] + v[i, k] * delta + 0.5 * a[k] * d2
+                vn[k] = v[i, k] + a[k] * delta
         if not _safe(qn[2], vn[0], vn[1], vn[2], z_min, a_max, delta):
             _pull_up(v[i], a_max, delta, a_up)
             lo, hi = 0.0, 1.0  # invariant: lo feasible (λ = 0 is the pull-up)
@@ -173,6 +237,12 @@ def _feasible_rows(v, v_min, v_max, sin_p, tol, out) -> None:
 def _pull_up_rows(v, a_max, delta, out) -> None:
     for i in range(v.shape[0]):
         _pull_up(v[i], a_max, delta, out[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _project_rows(u, v, v_min, v_max, sin_p, out) -> None:
+    for i in range(u.shape[0]):
+        _project(u[i], v[i], v_min, v_max, sin_p, out[i])
 
 
 @njit(cache=True, error_model="numpy")
@@ -229,14 +299,24 @@ def pull_up(v: np.ndarray, sc: Scenario) -> np.ndarray:
     return out
 
 
+def project_velocity(u: np.ndarray, v: np.ndarray, sc: Scenario) -> np.ndarray:
+    """The feasible velocity ((1e)-(1f)) nearest to each target velocity u (B, 3); v (B, 3) gives the heading where u
+    has none.  The ``envelope_rule = "project"`` step applies it to V + A δ when that breaks (1e)-(1f)."""
+    u, v = _rows(u), _rows(v)
+    out = np.empty_like(u)
+    _project_rows(u, v, sc.v_min, sc.v_max, math.sin(sc.pitch_max_rad), out)
+    return out
+
+
 def step(q: np.ndarray, v: np.ndarray, a_req: np.ndarray, sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One slot of eqs. (1a), (1c): returns (q_next, v_next, a_applied), all (B, 3).
 
-    a_req is clipped per axis to [-A_max, A_max] (1d), scaled back until (1e)-(1f) hold for v_next, and blended with
-    the pull-up where it would leave the floor's safe set (module docstring).
+    a_req is clipped per axis to [-A_max, A_max] (1d), scaled back until (1e)-(1f) hold for v_next (after the
+    projection of its target velocity under ``envelope_rule = "project"``), and blended with the pull-up where it
+    would leave the floor's safe set (module docstring).
     """
     q, v, a_req = _rows(q), _rows(v), _rows(a_req)
     q_out, v_out, a_out = np.empty_like(q), np.empty_like(v), np.empty_like(v)
     _step_rows(q, v, a_req, sc.a_max, sc.delta, sc.v_min, sc.v_max, math.sin(sc.pitch_max_rad), sc.z_min_m,
-               q_out, v_out, a_out)
+               sc.envelope_rule == "project", q_out, v_out, a_out)
     return q_out, v_out, a_out

@@ -232,18 +232,55 @@ def gap_split_markdown(results: str | Path) -> str:
             "episodes (risjam.stats.returns).\n" + "".join(parts))
 
 
-def collapse_markdown(df: pd.DataFrame | None) -> str:
-    """The collapsed seeds of ``collapse.csv`` ("" when absent)."""
+def collapse_diagnosis_of(results: str | Path) -> pd.DataFrame | None:
+    """``collapse_diagnosis.csv`` (``risjam.protocol.collapse``; None when absent)."""
+    from risjam.storage.schema import COLLAPSE_DIAGNOSIS, has_table, read_table
+
+    path = Path(results) / "collapse_diagnosis.csv"
+    return read_table(path, COLLAPSE_DIAGNOSIS) if has_table(path) else None
+
+
+def collapse_markdown(df: pd.DataFrame | None, diagnosis: pd.DataFrame | None = None) -> str:
+    """The collapsed seeds of ``collapse.csv``, with why (``collapse_diagnosis.csv``) where it was run ("" when
+    absent)."""
     if df is None or df.empty:
         return ""
-    rows = [[system_label(r.algo, r.n_elements), r.seed, f"{r.frozen_share:.2f}", r.identical_to or "–"]
-            for r in df[df.collapsed].itertuples(index=False)]
+    key = ["algo", "n_elements", "seed"]
+    diag = None
+    if diagnosis is not None and not diagnosis.empty:
+        diag = df[key + ["collapsed"]].merge(diagnosis, on=key, how="inner")
+    rows = []
+    for r in df[df.collapsed].itertuples(index=False):
+        row = [system_label(r.algo, r.n_elements), r.seed, f"{r.frozen_share:.2f}", r.identical_to or "–"]
+        if diag is not None:
+            d = diag[(diag.algo == r.algo) & (diag.n_elements == r.n_elements) & (diag.seed == r.seed)]
+            row += (["–"] * 5 if d.empty else
+                    [f"{d.accel_saturation.iloc[0]:.2f}", f"{d.dead_share.iloc[0]:.2f}", d.lock.iloc[0],
+                     f"{d.live_noise.iloc[0]:.3f}", f"{d.live_noise_project.iloc[0]:.3f}"])
+        rows.append(row)
+    head = ["system", "seed", "frozen share", "identical flight to (1e-3 m)"]
+    why = ""
+    if diag is not None:
+        head += ["accel. saturation", "dead share", "bound held", "exploration that moves", "… under project"]
+        c, o = diag[diag.collapsed], diag[~diag.collapsed]
+        locks = ", ".join(f"{k} {v}" for k, v in c.lock.value_counts().items())
+        why = (f"
+
+Why (collapse_diagnosis.csv, risjam.protocol.collapse: the final actor on its own flight, "
+               f"{int(diag.duration_s.iloc[0]):d} s): every collapsed seed's acceleration request sits at the tanh "
+               f"bound in at least {c.accel_saturation.min():.0%} of its components, and in {c.dead_share.min():.0%}–"
+               f"{c.dead_share.max():.0%} of its slots the mobility model applies none of it (the other seeds: "
+               f"at most {o.dead_share.max():.0%}). The bound it sits on ({locks}) makes the whole request infeasible "
+               "for every fraction s > 0 under envelope_rule = \"scale\", so the UAV coasts; of the exploration "
+               f"draws at those states only {c.live_noise.min():.1%}–{c.live_noise.max():.1%} move the UAV, so the "
+               "critic sees one transition for every action and the actor gets no gradient to leave. Under "
+               f"envelope_rule = \"project\" {c.live_noise_project.min():.1%}–{c.live_noise_project.max():.1%} of "
+               "the same draws would move it.")
     return (f"\n### Collapsed policies: flights the policy no longer steers (T = {df.duration_s.iloc[0]:g} s)\n\n"
             f"{int(df.collapsed.sum())} of {len(df)} learned seeds fly at constant velocity (applied acceleration "
-            "< 1e-3 m/s² on every axis) in at least half of their slots: their saturated requests would break "
-            "V_min or the pitch bound, so the mobility model applies none of them. Every other seed's frozen share "
-            f"is at most {df[~df.collapsed].frozen_share.max():.2f}. Every row: collapse.csv.\n\n"
-            + table(["system", "seed", "frozen share", "identical flight to (1e-3 m)"], rows) + "\n")
+            "< 1e-3 m/s² on every axis) in at least half of their slots. Every other seed's frozen share "
+            f"is at most {df[~df.collapsed].frozen_share.max():.2f}. Every row: collapse.csv.{why}\n\n"
+            + table(head, rows) + "\n")
 
 
 def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = N_BOOT,
@@ -295,7 +332,8 @@ def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, ob
     beyond += validity_markdown(tables.get("findings_validity"), tables.get("validity_claims"))
     return (verdicts + "\n## Beyond the paper\n\n" + beyond
             + "\n## Measured tables\n\n" + to_markdown(measure(results))
-            + proximity_markdown(tables.get("ris_proximity")) + collapse_markdown(tables.get("collapse"))
+            + proximity_markdown(tables.get("ris_proximity"))
+            + collapse_markdown(tables.get("collapse"), collapse_diagnosis_of(results))
             + gap_split_markdown(results))
 
 

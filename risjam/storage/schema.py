@@ -287,6 +287,9 @@ def read_table(path: str | os.PathLike, table: Table, jammer: tuple[float, float
             raise RisjamError(f"{path}: no 'nominal' column, and no landmarks.csv beside it or run config.json above "
                               "it to derive it from")
         df = with_nominal(df, jammer)
+    for col, dtype in table.columns.items():  # an empty cell of a text column is the empty text (CSV has no NaN text)
+        if dtype == "string" and col in df.columns and col not in table.optional:
+            df[col] = df[col].where(df[col].notna(), "")
     return validate(df, table, where=str(path))
 
 
@@ -493,6 +496,83 @@ COLLAPSE = Table(
     },
     ("algo", "n_elements", "seed"),
     "The test-time collapse rule (risjam.stats.measures.frozen_flights): one row per learned system and seed.",
+)
+
+COLLAPSE_DIAGNOSIS = Table(
+    "collapse_diagnosis",
+    {
+        "algo": "string",
+        "n_elements": "int64",
+        "seed": "int64",
+        "duration_s": "float64",  # the mission flown (the training mission, T = 30 s)
+        "envelope_rule": "string",  # the run's mobility rule for requests that break (1e)-(1f): scale | project
+        "accel_saturation": "float64",  # share of (slot, acceleration component) with |mu| >= 0.99
+        "phase_saturation": "float64",  # the same over the phase components (NaN-free; 0 without phases)
+        "dead_share": "float64",  # share of slots whose non-zero request is applied as zero acceleration
+        "lock": "string",  # the bound held at most dead slots: v_min | v_max | pitch | floor | none
+        "live_noise": "float64",  # share of exploration draws that move the UAV, under the run's own rule
+        "live_noise_project": "float64",  # the same draws under envelope_rule = "project"
+        "noise_kept": "float64",  # share of the exploration noise (L1) the [-1, 1] clip leaves
+        "mean_speed": "float64",  # m/s over the slots
+        "min_altitude_m": "float64",
+    },
+    ("algo", "n_elements", "seed"),
+    "Why a seed collapses (risjam.protocol.collapse): the final actor on its own flight against the flight envelope.",
+)
+
+ABLATION = Table(
+    "ablation",
+    {
+        "point": "string",  # the ablation point's label
+        "clock": "bool",
+        "terminal": "bool",
+        "reward_scale": "float64",
+        "pre_activation_weight": "float64",
+        "shaping": "string",  # paper | potential
+        "terminal_penalty": "float64",
+        "gamma": "float64",
+        "seed": "int64",
+        "duration_s": "float64",
+        "episodes": "int64",  # test episodes (nominal jammer)
+        "rate": "float64",  # mean rate over the test episodes, bit/s/Hz
+        "reached": "float64",  # share of test episodes ending within the goal radius
+        "median_distance_m": "float64",
+        "closest_bs_m": "float64",  # over the trajectory episodes
+        "closest_ris_m": "float64",
+        "min_altitude_m": "float64",
+        "frozen_share": "float64",  # the test-time collapse rule's statistic (measures.frozen_flights)
+        "saturation_last100": "float64",  # |mu| >= 0.99 over all action components, last 100 training episodes
+        "accel_saturation_last100": "float64",  # the same, acceleration components
+        "train_episodes": "int64",
+        "train_s": "float64",  # wall seconds of the run's training (the whole seed ensemble; NaN: not recorded)
+        "test_s": "float64",
+    },
+    ("point", "seed", "duration_s"),
+    "The rate-aligned reward ablation per point, seed and T (risjam.stats.ablation).",
+)
+
+ABLATION_SUMMARY = Table(
+    "ablation_summary",
+    {
+        "point": "string",
+        "duration_s": "float64",
+        "seeds": "int64",
+        "rate": "float64",  # mean over seeds
+        "rate_lo": "float64",  # Welch 95 % t CI over seeds
+        "rate_hi": "float64",
+        "reached": "float64",  # mean share of test episodes reaching q_F
+        "seeds_reaching": "int64",  # seeds with reached >= 0.5
+        "closest_bs_m": "float64",
+        "closest_ris_m": "float64",
+        "collapsed_seeds": "int64",  # frozen share >= 0.5
+        "vs_paper": "float64",  # rate - the paper point's rate
+        "vs_paper_lo": "float64",  # Welch 95 % t CI of the difference
+        "vs_paper_hi": "float64",
+        "vs_paper_p": "float64",
+        "verdict": "string",  # higher | lower | inconclusive | reference
+    },
+    ("point", "duration_s"),
+    "The ablation per point and T: means over seeds, and the contrast with the paper's point (risjam.stats.ablation).",
 )
 
 GOAL_REACH = Table(

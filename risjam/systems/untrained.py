@@ -102,7 +102,7 @@ def cached_plan(sc: Scenario, run_dir: Path, cfg=None, log: Log | None = None):
 #: scenario keys a committed flight must share with the planned mission to be its start (the geometry, the
 #: mobility model and ζ; the replay check in :func:`learned_start` catches the rest)
 _FLIGHT_KEYS = ("q_start", "q_goal", "v_min", "v_max", "a_max", "pitch_max_deg", "v_start_speed", "v_start_heading",
-                "z_min_m", "zeta", "start_jitter_m", "test_slots")
+                "z_min_m", "envelope_rule", "zeta", "start_jitter_m", "test_slots")
 
 
 def learned_flights(sc: Scenario, results: str | Path, gamma: float) -> "pd.DataFrame":

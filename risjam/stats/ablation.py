@@ -1,0 +1,137 @@
+"""The rate-aligned reward ablation (issue #32): per point and seed, what a TD3 learner trained on each reward does.
+
+A *point* is one learner configuration of ``risjam sweep`` (``<sweep>/runs/td3-N20/<point>/``), trained on the same
+shortened schedule (3 seeds x 1500 episodes).  The paper's point may live in another sweep (the learner ablation's
+``default``): :func:`ablation_table` takes (label, run directory) pairs and checks that every run shares the
+scenario and every hyperparameter except the learner options, so the points differ only in what is ablated.
+
+Per (point, seed, T), from the run's test tables (nominal jammer): the mean rate, the share of test episodes that end
+within the goal radius, the median final distance; from its trajectory episodes, the closest approach to the BS and to
+the RIS and the frozen share (``measures.frozen_flights``: the test-time collapse rule); from the last 100 training
+episodes, the saturation of all action components and of the accelerations; and the run's wall time where the sweep
+recorded it (``timing.json``: training and test seconds of the whole ensemble, so equal for its seeds).
+:func:`ablation_summary` gives per (point, T) the mean over seeds with a Welch 95 % t CI and the contrast with the
+paper's point decided by the verdict rule (Welch's 95 % t CI on per-seed means, ``statistics.welch_contrast``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+
+from risjam.errors import RisjamError
+from risjam.stats.measures import frozen_flights
+from risjam.stats.statistics import Term, verdict, welch_contrast
+from risjam.storage.rundir import read_config
+from risjam.storage.schema import (ABLATION, ABLATION_SUMMARY, TEST_EPISODES, TEST_STEPS, TRAIN, has_table,
+                                   read_table, write_table)
+from risjam.systems.td3 import LEARNER_OPTIONS
+
+LAST_EPISODES = 100  # training episodes the saturation is averaged over
+
+
+def _comparable(config: dict) -> tuple[str, str]:
+    """The scenario and the hyperparameters other than the learner options, as canonical JSON."""
+    hp = {k: v for k, v in config["hyperparameters"].items() if k not in LEARNER_OPTIONS}
+    return json.dumps(config["scenario"], sort_keys=True), json.dumps(hp, sort_keys=True)
+
+
+def _options(config: dict) -> dict:
+    hp = config["hyperparameters"]
+    return {k: hp.get(k, default) for k, default in LEARNER_OPTIONS.items()} | {"gamma": float(hp["gamma"])}
+
+
+def _wall(run: Path) -> tuple[float, float]:
+    path = run / "timing.json"
+    if not path.is_file():
+        return float("nan"), float("nan")
+    t = json.loads(path.read_text())
+    train_s = float("nan") if t.get("resumed") else float(t.get("train_s", float("nan")))  # resumed: a part only
+    return train_s, float(t.get("test_s", float("nan")))
+
+
+def point_rows(label: str, run: Path) -> list[dict]:
+    """The :data:`ABLATION` rows of one complete run directory."""
+    run = Path(run)
+    if not (run / "test" / "DONE").is_file():
+        raise RisjamError(f"{run} has no complete test (test/DONE)")
+    config = read_config(run)
+    sc = config["scenario"]
+    q_bs, q_ris = np.asarray(sc["q_bs"], float), np.asarray(sc["q_ris"], float)
+    episodes = read_table(run / "test" / "episodes.csv", TEST_EPISODES)
+    episodes = episodes[episodes.nominal]
+    steps = read_table(run / "test" / "steps.csv", TEST_STEPS)
+    steps = steps[steps.nominal]
+    train = read_table(run / "train.csv", TRAIN)
+    opts, (train_s, test_s) = _options(config), _wall(run)
+    rows = []
+    for T in sorted(episodes.duration_s.unique()):
+        frozen = frozen_flights(steps, duration_s=T).set_index("seed")
+        for seed, g in episodes[episodes.duration_s == T].groupby("seed", sort=True):
+            traj = steps[(steps.duration_s == T) & (steps.seed == seed)]
+            pos = traj[["x", "y", "z"]].to_numpy(float)
+            last = train[train.seed == seed].sort_values("episode").tail(LAST_EPISODES)
+            rows.append({"point": label, **opts, "seed": int(seed), "duration_s": float(T),
+                         "episodes": len(g), "rate": float(g.mean_rate.mean()), "reached": float(g.reached.mean()),
+                         "median_distance_m": float(g.final_distance.median()),
+                         "closest_bs_m": float(np.linalg.norm(pos - q_bs, axis=1).min()),
+                         "closest_ris_m": float(np.linalg.norm(pos - q_ris, axis=1).min()),
+                         "min_altitude_m": float(pos[:, 2].min()),
+                         "frozen_share": float(frozen.frozen_share.get(seed, np.nan)),
+                         "saturation_last100": float(last.saturation.mean()),
+                         "accel_saturation_last100": float(last.accel_saturation.mean()),
+                         "train_episodes": int(train[train.seed == seed].episode.max()),
+                         "train_s": train_s, "test_s": test_s})
+    return rows
+
+
+def ablation_table(points: Sequence[tuple[str, Path]]) -> pd.DataFrame:
+    """The :data:`ABLATION` table of ``points`` (label, run directory); the first is the reference (the paper's)."""
+    if not points:
+        raise RisjamError("the ablation needs at least one point")
+    ref = _comparable(read_config(Path(points[0][1])))
+    for label, run in points[1:]:
+        if _comparable(read_config(Path(run))) != ref:
+            raise RisjamError(f"point {label!r} ({run}) differs from {points[0][0]!r} in more than the learner options")
+    rows = [r for label, run in points for r in point_rows(label, Path(run))]
+    return pd.DataFrame(rows, columns=list(ABLATION.columns))
+
+
+def _term(name: str, weight: float, x: np.ndarray) -> Term:
+    return Term(name, weight, x, x[None, :], True)
+
+
+def ablation_summary(df: pd.DataFrame) -> pd.DataFrame:
+    """Per (point, T): the mean rate over seeds with its Welch 95 % t CI, and the rate contrast with the first point
+    (the paper's) decided by the verdict rule ("higher" / "lower" / "inconclusive"); goal reach, closest approaches
+    and collapsed seeds (frozen share >= 0.5) beside."""
+    ref_label = df.point.iloc[0]
+    rows = []
+    for (label, T), g in df.groupby(["point", "duration_s"], sort=False):
+        x = g.sort_values("seed").rate.to_numpy(float)
+        own = welch_contrast([_term(label, 1.0, x)])
+        row = {"point": label, "duration_s": float(T), "seeds": len(g), "rate": float(x.mean()),
+               "rate_lo": own["t_lo"], "rate_hi": own["t_hi"], "reached": float(g.reached.mean()),
+               "seeds_reaching": int((g.reached >= 0.5).sum()), "closest_bs_m": float(g.closest_bs_m.mean()),
+               "closest_ris_m": float(g.closest_ris_m.mean()), "collapsed_seeds": int((g.frozen_share >= 0.5).sum()),
+               "vs_paper": float("nan"), "vs_paper_lo": float("nan"), "vs_paper_hi": float("nan"),
+               "vs_paper_p": float("nan"), "verdict": "reference"}
+        if label != ref_label:
+            ref = df[(df.point == ref_label) & (df.duration_s == T)].sort_values("seed").rate.to_numpy(float)
+            w = welch_contrast([_term(label, 1.0, x), _term(ref_label, -1.0, ref)])
+            row.update(vs_paper=float(x.mean() - ref.mean()), vs_paper_lo=w["t_lo"], vs_paper_hi=w["t_hi"],
+                       vs_paper_p=w["p_value"], verdict=verdict(w["t_lo"], w["t_hi"], 1, ("higher", "lower", "inconclusive")))
+        rows.append(row)
+    return pd.DataFrame(rows, columns=list(ABLATION_SUMMARY.columns))
+
+
+def write(points: Sequence[tuple[str, Path]], out_dir: str | Path) -> tuple[Path, Path]:
+    """``out_dir/ablation.csv`` and ``out_dir/ablation_summary.csv`` (atomic)."""
+    df = ablation_table(points)
+    out = Path(out_dir)
+    return (write_table(df, out / "ablation.csv", ABLATION),
+            write_table(ablation_summary(df), out / "ablation_summary.csv", ABLATION_SUMMARY))
