@@ -148,8 +148,9 @@ def test_fit_null_recovers_known_parameters():
 def test_vectorised_welch_is_the_rule_that_decides():
     """The calibration's vectorised rule rejects exactly when ``decide`` (the claims' rule) gives a firm verdict."""
     rng = np.random.default_rng(13)
-    a, b = cal.draw(NULLS["two-sample"], 5, 300, rng, episodes=4)
+    a, b = cal.draw(NULLS["two-sample"], 5, 120, rng, episodes=4)
+    a[::2] += 1.5 * NULLS["two-sample"].sd_seed  # every other trial a real difference: both outcomes are common
     vec = cal.welch_rejects(a, b)
     firm = np.array([decide([_term(a[t].mean(axis=1))], [_term(b[t].mean(axis=1))], +1, "k")["verdict"]
                      != "Inconclusive" for t in range(a.shape[0])])
-    assert (vec == firm).all() and firm.any()
+    assert (vec == firm).all() and 10 < firm.sum() < len(firm) - 10

@@ -392,13 +392,26 @@ def seeds_needed(terms: Sequence[Term], effect: float, power: float = POWER_TARG
     b = np.array([t.weight ** 2 * np.var(t.point, ddof=1) for t in learned])
     if b.sum() <= 0:
         return 2.0
-    n = np.arange(2, max_seeds + 1, dtype=float)
-    df = (n - 1) * b.sum() ** 2 / np.sum(b ** 2)
-    ncp = abs(effect) / np.sqrt(b.sum() / n)
-    crit = sps.t.ppf(1.0 - tail_probability(level), df)
-    pw = sps.nct.sf(crit, df, ncp) + sps.nct.cdf(-crit, df, ncp)
-    ok = np.nonzero(pw >= power)[0]
-    return float(n[ok[0]]) if ok.size else float("inf")
+    def enough(n: int) -> bool:
+        df = (n - 1) * b.sum() ** 2 / np.sum(b ** 2)
+        ncp = abs(effect) / math.sqrt(b.sum() / n)
+        crit = sps.t.ppf(1.0 - tail_probability(level), df)
+        pw = sps.nct.sf(crit, df, ncp) + sps.nct.cdf(-crit, df, ncp)
+        if not np.isfinite(pw):  # scipy's nct fails at large df and ncp, where it is the normal's to < 1e-3
+            pw = sps.norm.sf(crit - ncp) + sps.norm.cdf(-crit - ncp)
+        return bool(pw >= power)
+
+    # power grows with n (the noncentrality as sqrt(n), df linearly, the critical value falls): the smallest n with
+    # enough power by doubling, then bisection, instead of evaluating every n up to max_seeds
+    if not enough(max_seeds):
+        return float("inf")
+    fail, ok = 1, 2
+    while not enough(ok):
+        fail, ok = ok, min(2 * ok, max_seeds)
+    while ok - fail > 1:
+        mid = (fail + ok) // 2
+        fail, ok = (fail, mid) if enough(mid) else (mid, ok)
+    return float(ok)
 
 
 def decide(side_a: Sequence[Term], side_b: Sequence[Term], direction: int, key: str,
