@@ -264,9 +264,7 @@ def collapse_markdown(df: pd.DataFrame | None, diagnosis: pd.DataFrame | None = 
         head += ["accel. saturation", "dead share", "bound held", "exploration that moves", "… under project"]
         c, o = diag[diag.collapsed], diag[~diag.collapsed]
         locks = ", ".join(f"{k} {v}" for k, v in c.lock.value_counts().items())
-        why = (f"
-
-Why (collapse_diagnosis.csv, risjam.protocol.collapse: the final actor on its own flight, "
+        why = (f"\n\nWhy (collapse_diagnosis.csv, risjam.protocol.collapse: the final actor on its own flight, "
                f"{int(diag.duration_s.iloc[0]):d} s): every collapsed seed's acceleration request sits at the tanh "
                f"bound in at least {c.accel_saturation.min():.0%} of its components, and in {c.dead_share.min():.0%}–"
                f"{c.dead_share.max():.0%} of its slots the mobility model applies none of it (the other seeds: "
