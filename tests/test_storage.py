@@ -246,10 +246,17 @@ def test_committed_records_hold_no_machine_path():
     assert not bad, f"absolute paths in {bad[:5]}"
 
 
+#: results/ budget.  A 5-seed learned system costs 4-6 MB (policy, train and test tables), a planner run ~1 MB, an
+#: ablation point of 3 seeds ~0.6 MB.  60 MB held the first reproduction; 100 MB holds the open issues' runs on top
+#: (seeds 5-9 of four systems, the rate-aligned systems, the optimum at N = 0/20/40 under two models, the ablations),
+#: and a clone stays small (the pack grows by the compressed changes only).
+RESULTS_BUDGET_MB = 100
+
+
 def test_committed_results_are_light():
-    """results/ under 60 MB in all, the next regeneration included (it rewrites the same files)."""
+    """results/ under :data:`RESULTS_BUDGET_MB` in all, the next regeneration included (it rewrites the same files)."""
     sizes = _tracked_results_sizes()
-    assert sum(sizes.values()) < 60e6, f"results/ holds {sum(sizes.values()) / 1e6:.1f} MB"
+    assert sum(sizes.values()) < RESULTS_BUDGET_MB * 1e6, f"results/ holds {sum(sizes.values()) / 1e6:.1f} MB"
 
 
 # ------------------------------------------------------------------------------------------------- safe loading
