@@ -76,3 +76,16 @@ def test_a_point_that_differs_in_more_than_the_options_is_refused(tmp_path):
     shutil.rmtree(other / "test")
     with pytest.raises(RisjamError, match="no complete test"):
         ablation.point_rows("other", other)
+
+
+def test_summary_verdicts_on_constructed_points():
+    """A point clearly above the paper's is "higher", one clearly below "lower", one on top of it "inconclusive"."""
+    rows = []
+    for label, shift in (("paper", 0.0), ("up", 0.5), ("down", -0.5), ("same", 0.001)):
+        for seed, noise in enumerate((-0.02, 0.0, 0.03)):
+            rows.append({"point": label, "seed": seed, "duration_s": 30.0, "rate": 1.5 + shift + noise,
+                         "reached": 1.0, "closest_bs_m": 20.0, "closest_ris_m": 10.0, "frozen_share": 0.0})
+    summary = ablation.ablation_summary(pd.DataFrame(rows)).set_index("point")
+    assert summary.verdict.to_dict() == {"paper": "reference", "up": "higher", "down": "lower",
+                                         "same": "inconclusive"}
+    assert summary.vs_paper["up"] == pytest.approx(0.5) and summary.seeds_reaching["up"] == 3
