@@ -135,3 +135,33 @@ def write(points: Sequence[tuple[str, Path]], out_dir: str | Path) -> tuple[Path
     out = Path(out_dir)
     return (write_table(df, out / "ablation.csv", ABLATION),
             write_table(ablation_summary(df), out / "ablation_summary.csv", ABLATION_SUMMARY))
+
+
+#: the committed ablation (issue #32): (label, run directory under results/); the paper's point is the learner
+#: ablation's ``default`` (the same schedule, seeds and scenario; checked by :func:`ablation_table`)
+_ALIGNED = "sensitivity/aligned/runs/td3-N20"
+_TERMINAL = "clock=true,shaping=potential,terminal=true,terminal_penalty=30"
+COMMITTED_POINTS = (
+    ("paper", "sensitivity/learner/runs/td3-N20/default"),
+    ("potential", f"{_ALIGNED}/shaping=potential"),
+    ("potential+clock+terminal", f"{_ALIGNED}/{_TERMINAL}"),
+    ("… +reward scaling", f"{_ALIGNED}/clock=true,reward_scale=0.01,shaping=potential,terminal=true,terminal_penalty=30"),
+    ("… +γ 0.997", f"{_ALIGNED}/clock=true,gamma=0.997,reward_scale=0.01,shaping=potential,terminal=true,"
+                   "terminal_penalty=30"),
+)
+
+
+def write_committed(results: str | Path) -> tuple[Path, Path]:
+    """The committed ablation's tables into ``results/sensitivity/aligned/`` from the points whose runs are complete."""
+    results = Path(results)
+    points = [(label, results / rel) for label, rel in COMMITTED_POINTS if (results / rel / "test" / "DONE").is_file()]
+    if not points or points[0][0] != "paper":
+        raise RisjamError(f"{results}: the ablation needs the paper point's complete run ({COMMITTED_POINTS[0][1]})")
+    return write(points, results / "sensitivity" / "aligned")
+
+
+if __name__ == "__main__":  # python -m risjam.stats.ablation [results]
+    import sys
+
+    for path in write_committed(sys.argv[1] if len(sys.argv) > 1 else "results"):
+        print(f"wrote {path}")

@@ -281,6 +281,44 @@ def collapse_markdown(df: pd.DataFrame | None, diagnosis: pd.DataFrame | None = 
             + table(head, rows) + "\n")
 
 
+ABLATION_DIR = Path("sensitivity") / "aligned"
+
+
+def ablation_markdown(results: str | Path) -> str:
+    """The rate-aligned reward ablation (``sensitivity/aligned/ablation*.csv``, ``risjam.stats.ablation``; "" when
+    absent): per point and T the mean over seeds with its Welch CI and the contrast with the paper's point, then
+    every seed."""
+    from risjam.storage.schema import ABLATION, ABLATION_SUMMARY, has_table, read_table
+
+    base = Path(results) / ABLATION_DIR
+    if not (has_table(base / "ablation.csv") and has_table(base / "ablation_summary.csv")):
+        return ""
+    per, summ = read_table(base / "ablation.csv", ABLATION), read_table(base / "ablation_summary.csv", ABLATION_SUMMARY)
+    ci = lambda m, lo, hi: f"{m:.3f} [{lo:.3f}, {hi:.3f}]" if np.isfinite(lo) else f"{m:.3f}"  # noqa: E731
+    rows = [[r.point, f"{r.duration_s:g}", r.seeds, ci(r.rate, r.rate_lo, r.rate_hi),
+             "–" if r.verdict == "reference" else f"{r.vs_paper:+.3f} [{r.vs_paper_lo:+.3f}, {r.vs_paper_hi:+.3f}]",
+             "–" if r.verdict == "reference" else f"{r.vs_paper_p:.2f}", r.verdict, f"{r.reached:.2f}",
+             f"{r.seeds_reaching}/{r.seeds}", f"{r.closest_bs_m:.1f}", f"{r.closest_ris_m:.1f}", r.collapsed_seeds]
+            for r in summ.itertuples(index=False)]
+    seeds = [[r.point, r.seed, f"{r.duration_s:g}", f"{r.rate:.3f}", f"{r.reached:.2f}", f"{r.median_distance_m:.1f}",
+              f"{r.closest_bs_m:.1f}", f"{r.closest_ris_m:.1f}", f"{r.frozen_share:.2f}",
+              f"{r.saturation_last100:.2f}",
+              "–" if not np.isfinite(r.accel_saturation_last100) else f"{r.accel_saturation_last100:.2f}",
+              "–" if not np.isfinite(r.train_s) else f"{r.train_s / 60:.0f}"]
+             for r in per.itertuples(index=False)]
+    return ("\n### The reward ablation: TD3 N=20 on rate-aligned rewards (sensitivity/aligned, 3 seeds)\n\n"
+            "rate: mean over seeds [Welch 95 % t CI]; vs paper: rate − the paper point's, Welch 95 % CI, p and verdict "
+            "(higher / lower / inconclusive); reached: mean share of test episodes ending within the goal radius, "
+            "and the seeds with at least half; closest approaches over the trajectory episodes (m); collapsed: "
+            "frozen share ≥ 0.5.\n\n"
+            + table(["point", "T (s)", "seeds", "rate", "vs paper", "p", "verdict", "reached", "seeds reaching",
+                     "closest BS", "closest RIS", "collapsed"], rows)
+            + "\n\nPer seed (saturation over the last 100 training episodes; training minutes of the 3-seed "
+              "ensemble, where recorded):\n\n"
+            + table(["point", "seed", "T (s)", "rate", "reached", "median distance", "closest BS", "closest RIS",
+                     "frozen share", "saturation", "accel. saturation", "train min"], seeds) + "\n")
+
+
 def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = N_BOOT,
           report: str | Path | None = None) -> dict[str, Path]:
     """Compute every verdict of ``results`` and write claims.csv, goal_reach.csv, optimality_gap.csv, convergence.csv,
@@ -332,7 +370,7 @@ def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, ob
             + "\n## Measured tables\n\n" + to_markdown(measure(results))
             + proximity_markdown(tables.get("ris_proximity"))
             + collapse_markdown(tables.get("collapse"), collapse_diagnosis_of(results))
-            + gap_split_markdown(results))
+            + gap_split_markdown(results) + ablation_markdown(results))
 
 
 def standoff_of(results: str | Path) -> pd.DataFrame | None:

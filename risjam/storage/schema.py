@@ -549,6 +549,7 @@ ABLATION = Table(
     },
     ("point", "seed", "duration_s"),
     "The rate-aligned reward ablation per point, seed and T (risjam.stats.ablation).",
+    optional=("accel_saturation_last100", "train_s", "test_s"),  # NaN: a run recorded before them
 )
 
 ABLATION_SUMMARY = Table(
@@ -573,6 +574,7 @@ ABLATION_SUMMARY = Table(
     },
     ("point", "duration_s"),
     "The ablation per point and T: means over seeds, and the contrast with the paper's point (risjam.stats.ablation).",
+    optional=("rate_lo", "rate_hi", "vs_paper", "vs_paper_lo", "vs_paper_hi", "vs_paper_p"),  # NaN: the reference
 )
 
 GOAL_REACH = Table(
