@@ -27,9 +27,9 @@ class StackedReplay:
         self.size = 0
 
     def add(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor, next_obs: torch.Tensor,
-            done: bool = False) -> None:
+            done: bool | torch.Tensor = False) -> None:
         """One transition per member: obs, next_obs (S, obs_dim), action (S, act_dim), reward (S,); ``done``: next_obs
-        is terminal (stored only ``with_done``)."""
+        is terminal, for every member (a bool) or per member (S,) (stored only ``with_done``)."""
         row = self.storage[:, self.pos]
         od, ad = self.obs_dim, self.act_dim
         row[:, :od] = obs
@@ -37,7 +37,7 @@ class StackedReplay:
         row[:, od + ad] = reward
         row[:, od + ad + 1 : 2 * od + ad + 1] = next_obs
         if self.with_done:
-            row[:, -1] = float(done)
+            row[:, -1] = done if isinstance(done, torch.Tensor) else float(done)
         self.pos = (self.pos + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 

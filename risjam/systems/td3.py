@@ -373,10 +373,18 @@ class FlatAdam:
 
 
 class TD3Ensemble:
-    """S independent TD3 (or DDPG) agents with stacked weights, per-seed replay buffers and per-seed generators."""
+    """S independent TD3 (or DDPG) agents with stacked weights, per-seed replay buffers and per-seed generators.
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: TD3Config, seeds: Sequence[int]) -> None:
+    ``terminal`` (default ``cfg.terminal``): the replay stores a done flag per transition and the critic target does
+    not bootstrap from a terminal state.  A Gymnasium task with true terminations (a pole that falls,
+    :mod:`risjam.protocol.reference_tasks`) needs it without the RIS learner's ``clock`` option, which only concerns
+    the RIS simulator's state.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: TD3Config, seeds: Sequence[int],
+                 terminal: bool | None = None) -> None:
         self.obs_dim, self.act_dim, self.cfg, self.seeds = obs_dim, act_dim, cfg, tuple(int(s) for s in seeds)
+        self.terminal = cfg.terminal if terminal is None else bool(terminal)
         S, nc = len(self.seeds), cfg.n_critics
         self.S = S
         self.generators = [torch.Generator().manual_seed(s) for s in self.seeds]
@@ -388,7 +396,7 @@ class TD3Ensemble:
         betas = (cfg.adam_beta1, cfg.adam_beta2)
         self.actor_opt = FlatAdam(self.actor.flat, self.actor.grad, cfg.actor_lr, betas, cfg.adam_eps)
         self.critic_opt = FlatAdam(self.critic.flat, self.critic.grad, cfg.critic_lr, betas, cfg.adam_eps)
-        self.replay = StackedReplay(S, cfg.buffer_size, obs_dim, act_dim, with_done=cfg.terminal)
+        self.replay = StackedReplay(S, cfg.buffer_size, obs_dim, act_dim, with_done=self.terminal)
         self.n_updates = 0
         self.critic_loss_sum = torch.zeros(S, dtype=torch.float64)  # running sum; NaN/inf guard read once per episode
         # critic 1 of every seed: member s*nc (strided views, used by the actor loss, eq. (eq-gradient))
@@ -433,7 +441,7 @@ class TD3Ensemble:
         cfg, S, nc, B, od, ad = self.cfg, self.S, self.cfg.n_critics, self.cfg.batch_size, self.obs_dim, self.act_dim
         batch = self.replay.sample(sample_u, out=self._buf("batch", S, B, self.replay.width))
         reward, next_obs = batch[:, :, od + ad], batch[:, :, od + ad + 1 : 2 * od + ad + 1]
-        done = batch[:, :, -1] if cfg.terminal else None  # [obs | act | reward | next_obs (| done)]
+        done = batch[:, :, -1] if self.terminal else None  # [obs | act | reward | next_obs (| done)]
 
         y = self.target_q(reward, next_obs, target_noise, done)
 
