@@ -744,6 +744,39 @@ def beyond_validity_cmd(
             replan=replan)
 
 
+@app.command("reference-check")
+@user_errors
+def reference_check_cmd(
+    task: Annotated[Optional[List[str]], typer.Option("--task", help="Gymnasium task (repeatable): Pendulum-v1, "
+                                                      "InvertedPendulum-v5 (needs the reference extra).")] = None,
+    steps: Annotated[Optional[int], typer.Option("--steps", help="Env steps per seed (default: the task's, "
+                                                 "Pendulum-v1 20000, InvertedPendulum-v5 10000).")] = None,
+    seeds: Annotated[str, typer.Option("--seeds", help="Seeds and ranges, e.g. 0-4.")] = "0-4",
+    algos: Annotated[str, typer.Option("--algos", help="td3, ddpg or both.")] = "td3,ddpg",
+    impls: Annotated[str, typer.Option("--impls", help="ours (risjam), sb3 (Stable-Baselines3) or both.")
+                     ] = "ours,sb3",
+    warmup: Annotated[Optional[int], typer.Option("--warmup", help="Uniform-random steps before the first update "
+                                                  "(SB3's learning_starts; default 1000).")] = None,
+    eval_every: Annotated[Optional[int], typer.Option("--eval-every", help="Env steps between evaluations "
+                                                      "(default: the task's, 1000).")] = None,
+    eval_episodes: Annotated[Optional[int], typer.Option("--eval-episodes", help="Deterministic episodes per "
+                                                         "evaluation (default: the task's, 5).")] = None,
+    hp: HpOpt = None,
+    out: Annotated[Path, typer.Option("--out", help="Directory of the run directories <impl>-<algo>-<task>/, the "
+                                      "tables and figures/.")] = Path("risjam-reference"),
+) -> None:
+    """Our TD3 / DDPG beside Stable-Baselines3's with identical hyperparameters on Gymnasium tasks: learning curves
+    over seeds, the final return with its Welch CI and ours - SB3 with its CI and p; complete runs are skipped."""
+    from risjam.orchestration.reference import reference_check
+
+    parsed = _seeds(seeds) or ()
+    names = _values(algos, "--algos", str, "an algorithm")
+    which = _values(impls, "--impls", str, "an implementation")
+    ensure_writable_dir(out)
+    reference_check(task or ["Pendulum-v1"], names, which, parsed, out, steps=steps, warmup=warmup,
+                    eval_every=eval_every, eval_episodes=eval_episodes, hp=_kv(hp, "--hp"), echo=typer.echo)
+
+
 results_app = typer.Typer(no_args_is_help=True, help="Maintain a results directory (the committed reproduction).")
 app.add_typer(results_app, name="results")
 

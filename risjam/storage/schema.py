@@ -888,3 +888,65 @@ GAP_FLIGHTS = Table(
 )
 #: tables derived from the committed results (not written by reproduce-all), read by name like the beyond tables
 DERIVED_TABLES = {t.name: t for t in (GAP_SPLIT, GAP_FLIGHTS)}
+
+# --- the reference check of TD3 / DDPG on Gymnasium tasks beside Stable-Baselines3 (issue #30 item 3;
+# risjam.protocol.reference_tasks, risjam.stats.reference; results/reference/) ---
+REFERENCE_EVAL = Table(
+    "reference_eval",
+    {
+        "impl": "string",  # ours (risjam.systems.td3) | sb3 (Stable-Baselines3)
+        "algo": "string",  # td3 | ddpg
+        "task": "string",  # the Gymnasium id, e.g. Pendulum-v1
+        "seed": "int64",
+        "step": "int64",  # env steps of training before the evaluation (0: the initial policy)
+        "eval_return": "float64",  # mean undiscounted return of the deterministic evaluation episodes
+        "episodes": "int64",  # evaluation episodes behind eval_return (episode j from reset(seed=1000000 + j))
+    },
+    ("impl", "algo", "task", "seed", "step"),
+    "One row per (implementation, algorithm, task, seed, evaluation): the learning curves of the reference check.",
+)
+
+REFERENCE_FINAL = Table(
+    "reference_final",
+    {
+        "task": "string",
+        "algo": "string",
+        "impl": "string",
+        "metric": "string",  # final: mean of a seed's last 3 evaluations | curve: mean of all its evaluations after step 0
+        "seeds": "int64",
+        "steps": "int64",  # the step budget per seed
+        "mean": "float64",  # mean over seeds of the per-seed metric (undiscounted return)
+        "sd": "float64",  # standard deviation over seeds (ddof 1)
+        "ci_lo": "float64",  # 95 % Welch (one-sample t) CI of the mean over seeds
+        "ci_hi": "float64",
+        "worst_seed": "float64",  # smallest / largest per-seed value
+        "best_seed": "float64",
+    },
+    ("task", "algo", "impl", "metric"),
+    "Per task, algorithm, implementation and metric: the reference check's return over seeds with its CI.",
+    optional=("sd",),  # NaN with one seed (its CI is then unbounded)
+)
+
+REFERENCE_DIFF = Table(
+    "reference_diff",
+    {
+        "task": "string",
+        "algo": "string",
+        "metric": "string",  # final | curve, as in reference_final
+        "seeds_ours": "int64",
+        "seeds_sb3": "int64",
+        "ours": "float64",  # mean over seeds, ours
+        "sb3": "float64",  # mean over seeds, Stable-Baselines3
+        "diff": "float64",  # ours - sb3
+        "ci_lo": "float64",  # 95 % Welch CI of the difference over per-seed values
+        "ci_hi": "float64",
+        "p_value": "float64",  # Welch's two-sided p
+        "p_perm": "float64",  # exact two-sample permutation p over the seeds
+        "verdict": "string",  # ours higher | ours lower | no difference detected (the CI's position against 0)
+    },
+    ("task", "algo", "metric"),
+    "Per task, algorithm and metric: ours - Stable-Baselines3 with its Welch CI and p.",
+    optional=("p_value", "p_perm"),  # NaN with one seed a side
+)
+#: the reference check's tables (results/reference/)
+REFERENCE_TABLES = {t.name: t for t in (REFERENCE_EVAL, REFERENCE_FINAL, REFERENCE_DIFF)}
