@@ -750,7 +750,7 @@ def reference_check_cmd(
     task: Annotated[Optional[List[str]], typer.Option("--task", help="Gymnasium task (repeatable): Pendulum-v1, "
                                                       "InvertedPendulum-v5 (needs the reference extra).")] = None,
     steps: Annotated[Optional[int], typer.Option("--steps", help="Env steps per seed (default: the task's, "
-                                                 "Pendulum-v1 20000, InvertedPendulum-v5 10000).")] = None,
+                                                 "Pendulum-v1 20000, InvertedPendulum-v5 30000).")] = None,
     seeds: Annotated[str, typer.Option("--seeds", help="Seeds and ranges, e.g. 0-4.")] = "0-4",
     algos: Annotated[str, typer.Option("--algos", help="td3, ddpg or both.")] = "td3,ddpg",
     impls: Annotated[str, typer.Option("--impls", help="ours (risjam), sb3 (Stable-Baselines3) or both.")
@@ -758,9 +758,9 @@ def reference_check_cmd(
     warmup: Annotated[Optional[int], typer.Option("--warmup", help="Uniform-random steps before the first update "
                                                   "(SB3's learning_starts; default 1000).")] = None,
     eval_every: Annotated[Optional[int], typer.Option("--eval-every", help="Env steps between evaluations "
-                                                      "(default: the task's, 1000).")] = None,
+                                                      "(default: the task's, 1000 / 2000).")] = None,
     eval_episodes: Annotated[Optional[int], typer.Option("--eval-episodes", help="Deterministic episodes per "
-                                                         "evaluation (default: the task's, 5).")] = None,
+                                                         "evaluation (default: the task's, 5 / 3).")] = None,
     hp: HpOpt = None,
     out: Annotated[Path, typer.Option("--out", help="Directory of the run directories <impl>-<algo>-<task>/, the "
                                       "tables and figures/.")] = Path("risjam-reference"),

@@ -150,6 +150,20 @@ def test_final_and_difference_tables_on_known_curves():
     assert same.loc["final", "p_value"] == 1.0
 
 
+def test_report_table_comes_from_the_committed_csvs(tmp_path):
+    from risjam.stats.reference import reference_markdown
+    from risjam.storage.schema import write_table
+
+    assert reference_markdown(tmp_path) == ""  # not run: no section
+    evals = pd.concat([_evals(i, a, {0: [-1000, -500, -200], 1: [-900, -400, -250]}) for i in ("ours", "sb3")
+                       for a in ("td3", "ddpg")], ignore_index=True)
+    write_table(final_table(evals), tmp_path / "reference" / "reference_final.csv", REFERENCE_FINAL)
+    write_table(diff_table(evals), tmp_path / "reference" / "reference_diff.csv", REFERENCE_DIFF)
+    md = reference_markdown(tmp_path)
+    assert md.count("| Pendulum-v1 |") == 4 and "steps per seed: Pendulum-v1 200" in md
+    assert "| -337.5 [" in md and "no difference detected" in md  # (-500 - 200) / 2, (-400 - 250) / 2
+
+
 def test_figure_has_one_panel_per_task_and_algorithm():
     from risjam.figures.reference import fig_reference
     from risjam.figures.style import close
@@ -224,6 +238,20 @@ def test_resume_skips_a_finished_run(tiny_run, monkeypatch):
     assert {p: p.read_bytes() for p in out.rglob("*.csv")} == before
     with pytest.raises(RisjamError, match="other settings.*steps"):
         reference_check(["Pendulum-v1"], ["td3"], ["ours"], [0, 1], out, **{**TINY, "steps": 90})
+
+
+def test_other_settings_are_refused_before_any_work(tiny_run, tmp_path, monkeypatch):
+    """ours-td3 is new here, sb3-td3 was run with 60 steps: asking for 90 trains nothing."""
+    import shutil
+
+    from risjam.orchestration.reference import reference_check
+
+    out, _, _ = tiny_run
+    shutil.copytree(out / "sb3-td3-Pendulum-v1", tmp_path / "sb3-td3-Pendulum-v1")
+    monkeypatch.setattr(rt, "train_ours", lambda *a, **k: pytest.fail("trained before the refusal"))
+    with pytest.raises(RisjamError, match="sb3-td3-Pendulum-v1 holds a run with other settings \\(steps\\)"):
+        reference_check(["Pendulum-v1"], ["td3"], ["ours", "sb3"], [0, 1], tmp_path, **{**TINY, "steps": 90})
+    assert not (tmp_path / "ours-td3-Pendulum-v1").exists()
 
 
 def test_sb3_resumes_at_the_next_seed(tmp_path, monkeypatch):

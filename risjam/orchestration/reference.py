@@ -12,11 +12,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
+from risjam.errors import RisjamError
 from risjam.figures.reference import fig_reference
 from risjam.figures.style import close, to_bytes
 from risjam.protocol import reference_tasks as rt
 from risjam.stats.reference import diff_table, final_table
 from risjam.storage.atomic import atomic_write_bytes
+from risjam.storage.rundir import is_complete
 from risjam.storage.schema import REFERENCE_DIFF, REFERENCE_EVAL, REFERENCE_FINAL, write_table
 
 FIGURE = "fig_reference"
@@ -39,6 +41,11 @@ def reference_check(tasks: Sequence[str], algos: Sequence[str], impls: Sequence[
     paths."""
     out = Path(out)
     runs = plan(tasks, algos, impls, seeds, steps, warmup, eval_every, eval_episodes, hp)
+    for settings in runs:  # every refusal before any work
+        rt.check_settings(out / settings.name, settings)
+        why = None if is_complete(out / settings.name) else rt.available(settings.impl)
+        if why:
+            raise RisjamError(f"{settings.name}: {why}")
     for settings in runs:
         rt.run_reference(settings, out, echo)
     return summarise(out, echo)

@@ -71,9 +71,10 @@ TASKS: dict[str, Task] = {t.name: t for t in (
     Task("Pendulum-v1", 20_000, 1000, 5, None,
          "the classic continuous-control check: 200-step episodes, no termination; rl-baselines3-zoo trains TD3 on "
          "it for 20k steps"),
-    Task("InvertedPendulum-v5", 10_000, 1000, 5, "mujoco",
-         "MuJoCo: up to 1000 steps, terminated when the pole falls, so done flags matter; a different observation "
-         "scale and action range (+-3)"),
+    Task("InvertedPendulum-v5", 30_000, 2000, 3, "mujoco",
+         "MuJoCo: up to 1000 steps, terminated when the pole falls, so done flags matter; another observation scale "
+         "and action range (+-3); our TD3 seed 0 balances from 18k steps on; starts vary by +-0.01 only, so 3 "
+         "evaluation episodes suffice (a balancing policy's evaluation is 1000 steps per episode)"),
 )}
 
 #: the hyperparameters of the check (TD3Config fields), the same for both implementations and both tasks: the paper's
@@ -411,7 +412,9 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def _check_settings(run_dir: Path, settings: Settings) -> None:
+def check_settings(run_dir: str | Path, settings: Settings) -> None:
+    """A RisjamError if ``run_dir`` holds a run with other settings than ``settings`` (nothing there: fine)."""
+    run_dir = Path(run_dir)
     path = run_dir / "config.json"
     if not path.is_file():
         return
@@ -430,7 +433,7 @@ def run_reference(settings: Settings, out: str | Path, echo: Callable[[str], Non
     """One run directory ``out/<impl>-<algo>-<task>/`` (complete or left resumable); a complete one with the same
     settings is skipped, one with other settings is a RisjamError."""
     run_dir = Path(out) / settings.name
-    _check_settings(run_dir, settings)
+    check_settings(run_dir, settings)
     if is_complete(run_dir):
         echo(f"{settings.name}: complete, skipped")
         return run_dir
@@ -511,6 +514,6 @@ def timings(out: str | Path) -> dict[str, dict[str, float]]:
 
 
 __all__ = ["ALGOS", "EVAL_SEED", "IMPLS", "REFERENCE_HP", "REFERENCE_TD3_HP", "Settings", "TASKS", "Task",
-           "WARMUP_STEPS", "available", "evaluate", "gather", "make_env", "make_sb3_model", "reference_config",
+           "WARMUP_STEPS", "available", "check_settings", "evaluate", "gather", "make_env", "make_sb3_model", "reference_config",
            "run_reference", "sb3_kwargs", "settings_for", "task_of", "timings", "to_env_action", "train_ours",
            "train_sb3"]

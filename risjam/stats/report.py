@@ -20,6 +20,7 @@ from risjam.stats import findings as fd
 from risjam.stats.claims import VERDICT_RULE, compute
 from risjam.stats.markdown import interval, markdown_table, number, table
 from risjam.stats.measures import PAPER_MAX_EPISODE, PLANNER_SYSTEM, measure
+from risjam.stats.reference import reference_markdown
 from risjam.stats.statistics import N_BOOT, is_learned, system_label
 
 
@@ -287,7 +288,8 @@ def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, ob
                  findings: dict[str, pd.DataFrame | None] | None = None) -> str:
     """The generated part of ``REPORT.md``: the verdict tables (:func:`claims_markdown`), the beyond-the-paper
     findings (``findings.tables_markdown``; a "not run" line per absent ``beyond_*.csv``), the validity tables and the
-    measured tables (:func:`to_markdown`, :func:`proximity_markdown`), computed from the CSVs of ``results``
+    measured tables (:func:`to_markdown`, :func:`proximity_markdown`) and the reference check of TD3 / DDPG beside
+    Stable-Baselines3 (``results/reference/``, when run: ``risjam.stats.reference``), computed from the CSVs of ``results``
     (``tables`` / ``findings``: :func:`all_tables`'s and ``findings.compute``'s output, if done already)."""
     tables = tables if tables is not None else all_tables(results, n_boot)
     verdicts = claims_markdown(tables)
@@ -296,7 +298,7 @@ def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, ob
     return (verdicts + "\n## Beyond the paper\n\n" + beyond
             + "\n## Measured tables\n\n" + to_markdown(measure(results))
             + proximity_markdown(tables.get("ris_proximity")) + collapse_markdown(tables.get("collapse"))
-            + gap_split_markdown(results))
+            + gap_split_markdown(results) + reference_markdown(results))
 
 
 def standoff_of(results: str | Path) -> pd.DataFrame | None:
