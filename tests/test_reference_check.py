@@ -330,3 +330,15 @@ def test_inverted_pendulum_stores_terminations_as_done(monkeypatch):
     assert set(done.unique().tolist()) == {0.0, 1.0} and (done.sum(dim=1) >= 1).all()
     angle = rows[:, :, od + ad + 1 + 1]  # s'[1]: the pole's angle; the env terminates beyond |0.2| rad
     assert (angle[done == 1].abs() > 0.2).all() and (angle[done == 0].abs() <= 0.2).all()
+
+
+def test_a_missing_simulator_names_the_extra(monkeypatch):
+    import gymnasium as gym
+
+    def no_mujoco(*a, **k):
+        raise gym.error.DependencyNotInstalled("No module named 'mujoco'")
+
+    monkeypatch.setattr(gym, "make", no_mujoco)
+    with pytest.raises(RisjamError, match=r"cannot make task InvertedPendulum-v5 \(needs mujoco: pip install -e "
+                                          r"\"\.\[reference\]\"\): No module named 'mujoco'"):
+        rt.make_env("InvertedPendulum-v5")

@@ -46,6 +46,8 @@ def reference_check(tasks: Sequence[str], algos: Sequence[str], impls: Sequence[
         why = None if is_complete(out / settings.name) else rt.available(settings.impl)
         if why:
             raise RisjamError(f"{settings.name}: {why}")
+    for task in dict.fromkeys(s.task for s in runs if not is_complete(out / s.name)):
+        rt.make_env(task).close()  # a simulator that is not installed (MuJoCo): one line, before any work
     for settings in runs:
         rt.run_reference(settings, out, echo)
     return summarise(out, echo)
