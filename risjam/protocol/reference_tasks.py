@@ -36,7 +36,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -46,6 +46,10 @@ from risjam.storage.atomic import atomic_write_text
 from risjam.storage.rundir import DONE, is_complete, mark_complete, provenance
 from risjam.storage.schema import REFERENCE_EVAL, has_table, read_table, write_table
 from risjam.systems.td3 import TD3Config, config_for
+
+if TYPE_CHECKING:  # pragma: no cover
+    import gymnasium
+    from stable_baselines3.td3 import TD3
 
 IMPLS = ("ours", "sb3")
 ALGOS = ("td3", "ddpg")
@@ -105,7 +109,7 @@ def reference_config(algo: str, overrides: Mapping[str, Any] | None = None) -> T
     return config_for(algo, {**base, **dict(overrides or {})})
 
 
-def make_env(task: str):
+def make_env(task: str) -> "gymnasium.Env":
     """``gymnasium.make(task)`` for a task of :data:`TASKS`; a missing simulator is a RisjamError naming the extra."""
     import gymnasium as gym
 
@@ -125,7 +129,7 @@ def to_env_action(a: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarra
     return low + 0.5 * (np.asarray(a, dtype=np.float64) + 1.0) * (high - low)
 
 
-def _bounds(env) -> tuple[np.ndarray, np.ndarray]:
+def _bounds(env: "gymnasium.Env") -> tuple[np.ndarray, np.ndarray]:
     return env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
 
 
@@ -140,7 +144,8 @@ def available(impl: str) -> str | None:
 
 
 # ---------------------------------------------------------------------------------------------------------- evaluation
-def evaluate(act: Callable[[np.ndarray], np.ndarray], envs: Sequence, episodes: int) -> np.ndarray:
+def evaluate(act: Callable[[np.ndarray], np.ndarray], envs: Sequence["gymnasium.Env"],
+             episodes: int) -> np.ndarray:
     """Mean undiscounted return of ``episodes`` deterministic episodes for each of ``envs`` (one per policy).
 
     ``act`` maps the observations (P, obs_dim) of the P envs to env-space actions (P, act_dim); the envs step in
@@ -284,8 +289,8 @@ def sb3_kwargs(cfg: TD3Config, action_dim: int, warmup: int) -> tuple[str, dict[
     return ("DDPG" if ddpg else "TD3"), kw
 
 
-def make_sb3_model(cfg: TD3Config, env, seed: int, warmup: int):
-    """The SB3 model of :func:`sb3_kwargs` on ``env`` (CPU, ``seed``)."""
+def make_sb3_model(cfg: TD3Config, env: "gymnasium.Env", seed: int, warmup: int) -> "TD3":
+    """The SB3 model of :func:`sb3_kwargs` on ``env`` (CPU, ``seed``): a ``TD3`` or its subclass ``DDPG``."""
     import stable_baselines3
 
     name, kw = sb3_kwargs(cfg, env.action_space.shape[0], warmup)
@@ -514,6 +519,6 @@ def timings(out: str | Path) -> dict[str, dict[str, float]]:
 
 
 __all__ = ["ALGOS", "EVAL_SEED", "IMPLS", "REFERENCE_HP", "REFERENCE_TD3_HP", "Settings", "TASKS", "Task",
-           "WARMUP_STEPS", "available", "check_settings", "evaluate", "gather", "make_env", "make_sb3_model", "reference_config",
-           "run_reference", "sb3_kwargs", "settings_for", "task_of", "timings", "to_env_action", "train_ours",
-           "train_sb3"]
+           "WARMUP_STEPS", "available", "check_settings", "evaluate", "gather", "make_env", "make_sb3_model",
+           "reference_config", "run_reference", "sb3_kwargs", "settings_for", "task_of", "timings", "to_env_action",
+           "train_ours", "train_sb3"]

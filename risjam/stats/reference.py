@@ -111,7 +111,8 @@ def reference_markdown(results: str | Path) -> str:
                      *(f"{_num(s['mean'])} [{_num(s['ci_lo'])}, {_num(s['ci_hi'])}]" for s in side.values()),
                      f"{_num(r.diff)} [{_num(r.ci_lo)}, {_num(r.ci_hi)}]", _p(r.p_value), _p(r.p_perm), r.verdict])
     steps = ", ".join(f"{t} {int(g['steps'].max())}" for t, g in fin.reset_index().groupby("task"))
-    return ("\n### Reference check: our TD3 / DDPG beside Stable-Baselines3 (results/reference/, figures/fig_reference)\n\n"
+    return ("\n### Reference check: our TD3 / DDPG beside Stable-Baselines3 (results/reference/, "
+            "figures/fig_reference)\n\n"
             f"Undiscounted evaluation return, identical hyperparameters and budgets (steps per seed: {steps}); final "
             f"= mean of a seed's last {FINAL_EVALS} evaluations, curve = mean of all its evaluations (area under the "
             "learning curve); mean over seeds [95 % Welch CI]; ours − SB3 with Welch's and the exact permutation p "
