@@ -287,7 +287,8 @@ BASELINES = {"no-ris": "baseline1", "dinkelbach": "baseline2"}
 def baseline_cmd(
     ctx: typer.Context,
     kind: Annotated[str, typer.Argument(help="no-ris (Baseline 1) | dinkelbach (Baseline 2) | planner (Baseline 3)")],
-    n: Annotated[int, typer.Option("--N", help="RIS elements for Baselines 2, 3 (ignored by no-ris).")] = 20,
+    n: Annotated[int, typer.Option("--N", help="RIS elements for Baselines 2, 3 (ignored by no-ris); planner: 0 "
+                                   "plans without the RIS (ris=false, Baseline 1's physics).")] = 20,
     profile: ProfileOpt = DEFAULT_PROFILE,
     episodes: Annotated[Optional[int], typer.Option("--episodes", help="Training episodes per seed (default: the "
                                                     "profile's); planner: test episodes per T.")] = None,
@@ -318,7 +319,8 @@ def baseline_cmd(
         if label is not None:
             check_label(label)
         _positive_count(episodes, "--episodes", "test episodes")
-        prof, sc = _profile(profile, None, None), _scenario(set_, n, scenario_file)
+        prof, sc = _profile(profile, None, None), _scenario(set_, n or None, scenario_file)
+        sc = sc if n else sc.replace(ris=False)  # --N 0: the optimal flight without the RIS
         cfg, durations_s = planner_config(_kv(hp, "--hp")), _durations(durations) if durations is not None else None
         ensure_writable_dir(out)
         run_dir = planner_run(sc, out, durations_s or prof.durations_s, episodes or prof.test_episodes, cfg,

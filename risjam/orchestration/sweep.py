@@ -11,13 +11,13 @@ as one ensemble, then runs the test protocol; its run directory is
     <out>/runs/<system>/<key=value,key=value>/      (complete iff test/DONE exists)
 
 so a re-run skips finished points and resumes unfinished ones, and a later invocation with more points into the same
-``out`` adds them.  Baseline 1 (no RIS) skips the ``--vary`` points that
+``out`` adds them.  A system without RIS (Baseline 1, ``baseline3-N0``) skips the ``--vary`` points that
 change only RIS keys (:data:`RIS_ONLY_KEYS`): they cannot change its result.  ``<out>/sweep.csv`` (schema :func:`sweep_table`) has
 one row per (point, system, seed, T) of every complete run under ``<out>/runs`` (this invocation's or an earlier
 one's): the keys swept by any of them as columns, with the value each point used, the test metrics averaged over the
 test episodes, and the median finishing distance (the ζ calibration rule's statistic).
 
-The planner (Baseline 3, ``--systems baseline3-N20``) is swept like a learner over its settings
+The planner (Baseline 3, ``--systems baseline3-N20``; ``baseline3-N0`` plans without the RIS) is swept like a learner over its settings
 (:class:`~risjam.systems.planner.PlannerConfig`, e.g. ``--grid ris_standoff_m=1,5,10,20``): a job plans every T
 (``risjam.systems.untrained.planner_run_dir``: config.json, plans/, no checkpoints) and runs the test protocol;
 ``timing.json`` beside them records the seconds of each plan and of the test.  A point's planner keys cannot change a
@@ -195,9 +195,10 @@ def sweep_job(algo: str, n: int, scenario_overrides: dict, hp_overrides: dict, p
     from risjam.scenario import load_scenario
 
     prof = Profile(**{**profile, "seeds": tuple(profile["seeds"]), "durations_s": tuple(profile["durations_s"])})
-    scenario = load_scenario({"N": n, **scenario_overrides} if algo != "baseline1" else scenario_overrides)
+    scenario = load_scenario({"N": n, **scenario_overrides} if algo != "baseline1" and n else scenario_overrides)
     parent = Path(run_parent)
     if _system_kind(algo) == "planner":
+        scenario = scenario if n else scenario.replace(ris=False)  # baseline3-N0: the optimal flight without the RIS
         return _planner_job(scenario, hp_overrides, prof, durations_s, parent)
     run = train(algo, scenario, prof, parent.parent, hp_overrides=hp_overrides, resume=True, progress=False,
                 run_name=parent.name)
@@ -230,7 +231,8 @@ def _planner_job(scenario, settings: Mapping[str, str], prof: Profile, durations
 
 
 def parse_systems(text: str) -> list[tuple[str, int]]:
-    """``"td3-N20,baseline1-N0"`` -> [("td3", 20), ("baseline1", 0)]; the planner is ``baseline3-N<n>``."""
+    """``"td3-N20,baseline1-N0"`` -> [("td3", 20), ("baseline1", 0)]; the planner is ``baseline3-N<n>`` (N = 0:
+    without the RIS)."""
     from risjam.systems.registry import PLANNED
     from risjam.systems.training import ALGOS
 
@@ -238,10 +240,12 @@ def parse_systems(text: str) -> list[tuple[str, int]]:
     known = [*ALGOS, *PLANNED]
     for name in (s.strip() for s in text.split(",") if s.strip()):
         algo, _, n = name.rpartition("-N")
-        if algo not in known or not n.isdigit() or (algo == "baseline1") != (n == "0"):
+        no_ris = ("baseline1",) + tuple(PLANNED)  # the planner plans N = 0 too (baseline3-N0: Baseline 1's physics)
+        if (algo not in known or not n.isdigit() or (algo == "baseline1" and n != "0")
+                or (n == "0" and algo not in no_ris)):
             raise RisjamError(f"unknown system {name!r}: expected <algo>-N<n> with algo in {known} "
-                              "(baseline1-N0 has no RIS)")
-        if algo != "baseline1":
+                              "(baseline1-N0 has no RIS; baseline3-N0 is the planner without it)")
+        if n != "0":
             from risjam.scenario import load_scenario
 
             load_scenario(N=int(n))  # N must be a valid array size
@@ -280,7 +284,7 @@ def run_sweep_grid(systems: Sequence[tuple[str, int]], grid: Mapping[str, list[s
             if other:
                 continue  # TD3 keys cannot change the planner, planner keys no learner
             hp = {**_settings(base_hp, kind), **{k: v for k, v in p.items() if _kind(k) == kind}}
-            if algo == "baseline1" and p and set(p) - set(grid) and set(p) - set(grid) <= RIS_ONLY_KEYS:
+            if n == 0 and p and set(p) - set(grid) and set(p) - set(grid) <= RIS_ONLY_KEYS:
                 continue  # a --vary point of RIS-only keys cannot change a system without RIS
             run_parent = out / "runs" / system_name(algo, n) / point_name(p)
             jobs.append(Job(name=f"{system_name(algo, n)}/{point_name(p)}", fn=sweep_job,

@@ -241,11 +241,11 @@ def planner_run(scenario: Scenario, out_dir: Path, durations_s: Sequence[float],
     """``risjam baseline planner``: ``untrained.planner_run_dir`` (plans, cached), then the test protocol into
     ``<run>/test``.  ``label`` (checked by the caller, :func:`risjam.protocol.byo.check_label`) names the system in
     the tables instead of ``baseline3``; the run directory is then ``<label>-N<n>``."""
-    from risjam.systems.untrained import planner_run_dir
+    from risjam.systems.untrained import planned_elements, planner_run_dir
 
     if episodes <= 0:
         raise RisjamError("the planner needs episodes > 0 and positive durations")
-    name = f"{label}-N{scenario.n_elements}" if label else None
+    name = f"{label}-N{planned_elements(scenario)}" if label else None
     run_dir = planner_run_dir(scenario, out_dir, durations_s, cfg, name=name, log=log, label=label)
     evaluate(run_dir, list(durations_s), episodes, None, trajectory_episodes)
     return run_dir

@@ -91,6 +91,13 @@ flown from q_0 (identical to the requests whenever the margins held, which ``sca
 through BatchSim reproduces the planned positions (float32 actions: < 1e-5 m) and satisfies (1a)-(1f) and the floor
 by the mobility model's guarantee.
 
+Without a RIS (N = 0; issue #31).  With ``ris = false`` (the scenario of Baseline 1: h_RU = 0, no phases) the
+planner plans the same problem on the physics the simulator evaluates for that scenario: :meth:`Model.rates` is then
+the simulator's rate itself (eqs. (eq.snrsnr), (eq.everate) on the direct links, with the scenario's link bounds and
+EVM; no surrogate), there is no stand-off from q_R (no RIS is there; ``standoffs``), the starts and settings are the
+same, and the plan is flown through BatchSim without a phase solver.  Its run is ``baseline3-N0`` (n_elements 0), so
+planner(N) - planner(0) is the RIS gain of the optimal flight (``risjam.stats.ris_gain``).
+
 Moving jammer.  With ``jammer_motion`` other than "static" the planner plans for the jammer at its nominal position
 q_jammer (it knows the model's statistics, not the track); the phases still see the slot's true channels.
 
@@ -375,7 +382,8 @@ class Plan:
     positions: np.ndarray  # (T_w, 3) q_1..q_{T_w} of the replay through mobility.step
     start: str  # the winning start
     objective: float  # surrogate mean rate of the plan on the K draws, bit/s/Hz
-    objective_dinkelbach: float  # mean rate with Dinkelbach phases on the K draws (NaN if not evaluated)
+    objective_dinkelbach: float  # mean rate flown through BatchSim on the K draws with Dinkelbach phases (no RIS:
+    #                              the simulator's rate, equal to ``objective``); NaN if not evaluated
     final_distance: float  # ||q_{T_w} - q_F|| on replay, m
     goal_radius: float  # the destination bound used (goal_radius_m - margin, or d_min + slack)
     reachable: bool  # q_F within goal_radius_m is reachable in T
@@ -475,16 +483,14 @@ def plan(sc: Scenario, cfg: PlannerConfig | None = None, log: Callable[[str], No
     scaled = int(np.sum(np.any(np.abs(applied - best.requested) > 1e-12, axis=1)))
     seconds = time.perf_counter() - t0
     obj_dk, sec_dk = float("nan"), 0.0
-    if cfg.evaluate_dinkelbach and sc.ris:
+    if cfg.evaluate_dinkelbach:  # the plan flown through BatchSim on the K draws: Dinkelbach's phases, or no RIS
         from risjam.systems.dinkelbach import dinkelbach_solver  # Baseline 3 flies Dinkelbach's phases (registry)
 
         t1 = time.perf_counter()
-        flown = fly(sc, applied, keys, dinkelbach_solver(sc))
+        flown = fly(sc, applied, keys, dinkelbach_solver(sc) if sc.ris else None)
         obj_dk = float((discounted_return(flown["rate"], flown["position"], sc, cfg.gamma) if by_return
                         else flown["rate"]).mean())
         sec_dk = time.perf_counter() - t1
-    elif cfg.evaluate_dinkelbach:
-        obj_dk = best.objective  # no RIS: the surrogate is the exact rate
     final = float(np.linalg.norm(q[-1] - sc.q_goal))
     info = {s.name: {"objective": s.objective, "violation": s.violation, "seconds": s.seconds,
                      "converged": s.converged, "iterations": len(s.history) - 1} for s in solves}

@@ -86,9 +86,14 @@ class Model:
         return gain(beta_t, d_bu, self.w_bu), gain(beta_ju, d_ju, self.w_ju)
 
     def rates(self, q):
-        """Surrogate rate log2(1 + γ̄) (K, T_w) at positions q (module docstring)."""
+        """Surrogate rate log2(1 + γ̄) (K, T_w) at positions q (module docstring).  Without a RIS (``ris = false``,
+        N = 0: Baseline 1's physics) it is the simulator's rate itself, eqs. (eq.snrsnr), (eq.everate) with
+        h_RU = 0: γ = P_t |h_BU|² / (P_J |h_JU|² + σ² + 2κ²(...)), no phase relaxation and no smoothing."""
         torch, sc = self.torch, self.sc
         g_bu, g_ju = self.direct_gains(q)
+        if not sc.ris:
+            gamma = ch.sinr_from_powers(self.snr_bs * g_bu, self.snr_jam * g_ju, 1.0, sc.evm)
+            return torch.log2(1.0 + gamma)
         d_ru = ch.ris_uav_distance(torch.linalg.norm(q - torch.tensor(sc.q_ris, dtype=torch.float64), dim=-1), sc)
         inv_d_ru = 1.0 / d_ru
         sig = torch.sqrt(g_bu) + self.sum_br * inv_d_ru
@@ -162,10 +167,11 @@ def discounted_return(rate, q, sc: Scenario, gamma: float, xp=np):
 def standoffs(sc: Scenario, cfg: Any) -> tuple[tuple[np.ndarray, float], ...]:
     """(node, distance the plan keeps from it) for the BS, the jammer and the RIS: the planner's settings
     (``standoff_m``; ``ris_distance_m`` for the RIS) raised to the scenario's bound on that node's link to the UAV
-    (``bs_min_distance_m``, ``jammer_min_distance_m``, ``ris_min_distance_m``; 0 = none, the paper)."""
-    return ((sc.q_bs, max(cfg.standoff_m, sc.bs_min_distance_m)),
-            (sc.q_jammer, max(cfg.standoff_m, sc.jammer_min_distance_m)),
-            (sc.q_ris, max(cfg.ris_distance_m, sc.ris_min_distance_m)))
+    (``bs_min_distance_m``, ``jammer_min_distance_m``, ``ris_min_distance_m``; 0 = none, the paper).  Without a RIS
+    (``ris = false``) there is no RIS node and no R-U link: q_R is empty space, kept from by nothing."""
+    nodes = ((sc.q_bs, max(cfg.standoff_m, sc.bs_min_distance_m)),
+             (sc.q_jammer, max(cfg.standoff_m, sc.jammer_min_distance_m)))
+    return (*nodes, (sc.q_ris, max(cfg.ris_distance_m, sc.ris_min_distance_m))) if sc.ris else nodes
 
 
 # ---------------------------------------------------------------------------------------------------------------------

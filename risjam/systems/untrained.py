@@ -4,7 +4,7 @@ The planner and the references compute policies and plans; this module gives the
 
 * :func:`reference_run`: ``<out>/<algo>-N<n>/`` with ``config.json`` (algo, n_elements, obs/act dims, scenario,
   description, provenance) and ``DONE`` (nothing to train);
-* :func:`planner_run_dir`: ``<out>/baseline3-N<n>/`` (or ``<label>-N<n>/``) with ``config.json`` (algo,
+* :func:`planner_run_dir`: ``<out>/baseline3-N<n>/`` (or ``<label>-N<n>/``; N = 0 without a RIS) with ``config.json`` (algo,
   n_elements, scenario, planner settings, the label if any, provenance), ``plans/T<T>.npz`` for the given
   durations (:func:`cached_plan`) and ``DONE``; ``risjam.protocol.evaluate.planner_run`` adds the test protocol
   (``risjam baseline planner``);
@@ -169,10 +169,17 @@ def learned_start(sc: Scenario, results: str | Path, gamma: float) -> tuple[np.n
     return acc, info
 
 
+def planned_elements(scenario: Scenario) -> int:
+    """N of the planned system: N_x N_y with a RIS, 0 without (``ris = false``, Baseline 1's physics), as the run
+    directory's name (``baseline3-N0``) and the tables' ``n_elements`` record it."""
+    return scenario.n_elements if scenario.ris else 0
+
+
 def planner_run_dir(scenario: Scenario, out_dir: str | Path, durations_s: Sequence[float], cfg=None,
                     name: str | None = None, log: Log | None = None, label: str | None = None) -> Path:
     """Write ``<out>/<name or baseline3-N<N>>/`` (config.json, a plan per duration, DONE) and return it; no test.
-    ``label``: recorded in config.json, it names the system in the test tables (as a trained run's ``--label``)."""
+    ``label``: recorded in config.json, it names the system in the test tables (as a trained run's ``--label``).
+    A scenario without a RIS (``ris = false``) is planned as N = 0 (``planner`` module docstring)."""
     import torch
 
     from risjam.systems.planner import ALGO, PlannerConfig
@@ -180,12 +187,11 @@ def planner_run_dir(scenario: Scenario, out_dir: str | Path, durations_s: Sequen
 
     torch.set_num_threads(1)
     cfg = cfg or PlannerConfig()
-    if not scenario.ris:
-        raise RisjamError("the planner (Baseline 3) plans the RIS system: scenario key 'ris' must be true")
     if not durations_s or any(not t > 0 for t in durations_s):
         raise RisjamError("the planner needs positive durations")
-    run_dir = ensure_writable_dir(Path(out_dir) / (name or f"{ALGO}-N{scenario.n_elements}"))
-    config = {"algo": ALGO, "n_elements": scenario.n_elements, "scenario": scenario.to_dict(), "planner": cfg.to_dict(),
+    n = planned_elements(scenario)
+    run_dir = ensure_writable_dir(Path(out_dir) / (name or f"{ALGO}-N{n}"))
+    config = {"algo": ALGO, "n_elements": n, "scenario": scenario.to_dict(), "planner": cfg.to_dict(),
               **({"label": label} if label else {})}
     old = _read_run_config(run_dir)
     if {k: old.get(k) for k in config} != config:  # re-created identically: leave an unchanged config.json alone
