@@ -232,6 +232,48 @@ def gap_split_markdown(results: str | Path) -> str:
             "episodes (risjam.stats.returns).\n" + "".join(parts))
 
 
+def _gain_cell(r) -> str:
+    """A signed gain with its CI: ``+0.123 [+0.100, +0.146]``."""
+    if not (np.isfinite(r.gain_ci_lo) and np.isfinite(r.gain_ci_hi)):
+        return f"{r.gain:+.3f} {interval(r.gain_ci_lo, r.gain_ci_hi)}"
+    return f"{r.gain:+.3f} [{r.gain_ci_lo:+.3f}, {r.gain_ci_hi:+.3f}]"
+
+
+def ris_gain_markdown(results: str | Path, duration_s: float = 30.0) -> str:
+    """The RIS gain of the optimal flight beside the learners' (``ris_gain_optimal.csv``, ``risjam.stats.ris_gain``;
+    "" when absent): every system at T = ``duration_s``, then the gains at every T."""
+    from risjam.stats.ris_gain import NONE, TABLE
+    from risjam.storage.schema import RIS_GAIN_OPTIMAL, has_table, read_table
+
+    path = Path(results) / TABLE
+    if not has_table(path):
+        return ""
+    df = read_table(path, RIS_GAIN_OPTIMAL)
+    at = df[np.isclose(df.duration_s, duration_s)]
+    rows = [[r.model, system_label(r.algo, r.n_elements), r.seeds,
+             f"{r.rate:.3f} {interval(r.rate_ci_lo, r.rate_ci_hi)}", f"{r.final_distance:.1f}", f"{r.reached:.3f}",
+             *(("–", "–") if r.reference == NONE else (f"{_gain_cell(r)} vs {r.reference}", r.verdict))]
+            for r in at.itertuples(index=False)]
+    gains = df[df.reference != NONE]
+    wide = {(m, system_label(a, n)): g.set_index("duration_s")
+            for (m, a, n), g in gains.groupby(["model", "algo", "n_elements"], sort=False)}
+    durations = sorted(set(gains.duration_s))
+    per_t = [[f"{t:g}", *(_gain_cell(g.loc[t]) if t in g.index else "–" for g in wide.values())] for t in durations]
+    return ("\n### The RIS gain of the optimal flight (ris_gain_optimal.csv)\n\n"
+            "The planner (Baseline 3, one non-learned plan per model and N, the same settings and test episodes) at "
+            "N = 0 (no RIS: Baseline 1's physics), 20 and 40; its RIS gain is planner(N) − planner(0), with the "
+            "paired episode-bootstrap 95 % CI. The learners' RIS gain is theirs over Baseline 1 (N = 0), with the "
+            "Welch t CI over per-seed means (the claims' ris-rate rule); they were trained and tested on the paper's "
+            "model only. Verdict: Gain / Loss when the CI excludes 0 on that side. rate: mean over seeds and test "
+            "episodes with its 95 % CI (planner: episode bootstrap; learners: Welch t over seeds); final distance, "
+            "m; reached: fraction of test episodes within the goal radius (1b).\n\n"
+            f"At T = {duration_s:g} s:\n\n"
+            + table(["model", "system", "seeds", "rate [95 % CI]", "final distance", "reached",
+                     "RIS gain [95 % CI]", "verdict"], rows)
+            + "\n\nThe RIS gain at every T (bit/s/Hz, 95 % CI):\n\n"
+            + table(["T (s)", *(f"{s} ({m})" for m, s in wide)], per_t) + "\n")
+
+
 def collapse_markdown(df: pd.DataFrame | None) -> str:
     """The collapsed seeds of ``collapse.csv`` ("" when absent)."""
     if df is None or df.empty:
@@ -296,7 +338,7 @@ def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, ob
     return (verdicts + "\n## Beyond the paper\n\n" + beyond
             + "\n## Measured tables\n\n" + to_markdown(measure(results))
             + proximity_markdown(tables.get("ris_proximity")) + collapse_markdown(tables.get("collapse"))
-            + gap_split_markdown(results))
+            + gap_split_markdown(results) + ris_gain_markdown(results))
 
 
 def standoff_of(results: str | Path) -> pd.DataFrame | None:

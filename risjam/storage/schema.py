@@ -886,5 +886,34 @@ GAP_FLIGHTS = Table(
     "The flights of the gap split's figure (Fig 17): both plans' and one learner's, slot by slot, at the paper's "
     "model.",
 )
+RIS_GAIN_OPTIMAL = Table(
+    "ris_gain_optimal",
+    {
+        "model": "string",  # the scenario preset the plans were made on: paper | validated (risjam/presets)
+        "algo": "string",  # baseline3 (the planner, one non-learned run per N) or a learned system
+        "n_elements": "int64",  # N; 0 = without the RIS (baseline3 N=0: Baseline 1's physics; baseline1)
+        "duration_s": "float64",
+        "learned": "int64",  # 1: a learned system (CIs over training seeds), 0: the planner (over test episodes)
+        "seeds": "int64",
+        "episodes": "int64",  # test episodes per seed at the nominal jammer
+        "rate": "float64",  # mean rate over seeds and test episodes, bit/s/Hz
+        "rate_ci_lo": "float64",  # 95 % CI of the rate: planner, episode bootstrap; learned, Welch t over seeds
+        "rate_ci_hi": "float64",
+        "final_distance": "float64",  # mean ||q_T - q_F|| over seeds and test episodes, m
+        "reached": "float64",  # fraction of test episodes ending within the goal radius (1b)
+        "reference": "string",  # the N = 0 system the gain is taken against (baseline3 N=0 | baseline1 N=0); none
+        "reference_rate": "float64",  # its rate at the same T (NaN on the reference's own row)
+        "gain": "float64",  # RIS gain: rate - reference_rate, bit/s/Hz (NaN on the reference's own row)
+        "gain_ci_lo": "float64",  # 95 % CI of the gain (statistics.decide): planner, paired episode bootstrap (the
+        "gain_ci_hi": "float64",  # same test episodes); learned, Welch t over the per-seed means
+        "gain_p": "float64",  # Welch's two-sided p (learned; NaN for the planner: no seed stage)
+        "verdict": "string",  # Gain | Loss | Inconclusive by the REPORT's rule on that CI; none on a reference row
+    },
+    ("model", "algo", "n_elements", "duration_s"),
+    "Per model, system and T: the RIS gain of the optimal flight (the planner at N against its own plan at N = 0) "
+    "beside the learners' RIS gains (against Baseline 1), with each side's rate, final distance and goal reach.",
+    optional=("reference_rate", "gain", "gain_ci_lo", "gain_ci_hi", "gain_p"),
+)
+
 #: tables derived from the committed results (not written by reproduce-all), read by name like the beyond tables
-DERIVED_TABLES = {t.name: t for t in (GAP_SPLIT, GAP_FLIGHTS)}
+DERIVED_TABLES = {t.name: t for t in (GAP_SPLIT, GAP_FLIGHTS, RIS_GAIN_OPTIMAL)}
