@@ -254,7 +254,7 @@ def ris_gain_markdown(results: str | Path, duration_s: float = 30.0) -> str:
              f"{r.rate:.3f} {interval(r.rate_ci_lo, r.rate_ci_hi)}", f"{r.final_distance:.1f}", f"{r.reached:.3f}",
              *(("–", "–") if r.reference == NONE else (f"{_gain_cell(r)} vs {r.reference}", r.verdict))]
             for r in at.itertuples(index=False)]
-    gains = df[df.reference != NONE]
+    gains = df[df.reference != NONE].sort_values(["learned", "model"], kind="stable")  # the plans' columns first
     wide = {(m, system_label(a, n)): g.set_index("duration_s")
             for (m, a, n), g in gains.groupby(["model", "algo", "n_elements"], sort=False)}
     durations = sorted(set(gains.duration_s))
@@ -264,7 +264,9 @@ def ris_gain_markdown(results: str | Path, duration_s: float = 30.0) -> str:
             "N = 0 (no RIS: Baseline 1's physics), 20 and 40; its RIS gain is planner(N) − planner(0), with the "
             "paired episode-bootstrap 95 % CI. The learners' RIS gain is theirs over Baseline 1 (N = 0), with the "
             "Welch t CI over per-seed means (the claims' ris-rate rule); they were trained and tested on the paper's "
-            "model only. Verdict: Gain / Loss when the CI excludes 0 on that side. rate: mean over seeds and test "
+            "model only. Verdict: Gain / Loss when the CI excludes 0 on that side. The planner's CI covers its test "
+            "episodes only: each plan is a local optimiser's, a lower bound of its model's optimum, so a Loss is a "
+            "plan at N that found a worse local optimum than the plan at N = 0. rate: mean over seeds and test "
             "episodes with its 95 % CI (planner: episode bootstrap; learners: Welch t over seeds); final distance, "
             "m; reached: fraction of test episodes within the goal radius (1b).\n\n"
             f"At T = {duration_s:g} s:\n\n"
