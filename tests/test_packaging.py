@@ -59,7 +59,7 @@ def test_ray_is_its_own_extra_and_ci_installs_it():
 
 def test_ray_tests_skip_cleanly_without_ray():
     code = ("import sys; sys.modules['ray'] = None; import pytest; "
-            f"sys.exit(pytest.main(['-q', '-p', 'no:cacheprovider', '-rs', {str(ROOT / 'tests' / 'test_executors.py')!r},"
+            f"sys.exit(pytest.main(['-q', '-n', '0', '-p', 'no:cacheprovider', '-rs', {str(ROOT / 'tests' / 'test_executors.py')!r},"
             " '-k', 'ray']))")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, env=_clean_env())
     assert r.returncode == 0, r.stdout + r.stderr
