@@ -804,7 +804,8 @@ def results_compact_cmd(
 @results_app.command("diagnose-collapse")
 @user_errors
 def results_diagnose_collapse_cmd(
-    directory: Annotated[Path, typer.Argument(help="A results directory with gathered.json (e.g. results).")],
+    directory: Annotated[Path, typer.Argument(help="A results directory with gathered.json (e.g. results), or a "
+                                                   "sweep directory (every run beneath it).")],
 ) -> None:
     """Why learned seeds collapse: fly every learned run's final actors on the training mission and write
     DIRECTORY/collapse_diagnosis.csv (saturation, slots whose request the mobility model applies as zero, the bound

@@ -19,7 +19,8 @@ one noise-free episode side by side, the test protocol's first episode key, on t
   ``envelope_rule`` and under ``"project"``, and the share of the noise the clip leaves (1 inside the box, 1/2 for a
   component at its bound: the noise pointing outwards is cut).
 
-One row per (system, seed): :data:`risjam.storage.schema.COLLAPSE_DIAGNOSIS`, written to ``collapse_diagnosis.csv``.
+One row per (run, system, seed): :data:`risjam.storage.schema.COLLAPSE_DIAGNOSIS`, written to
+``collapse_diagnosis.csv`` of the results (or sweep) directory.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ import pandas as pd
 from risjam.errors import RisjamError
 from risjam.scenario import scenario_from_record
 from risjam.sim import mobility
-from risjam.storage.gather import indexed_runs
+from risjam.storage.gather import GatheredRun, find_runs, indexed_runs
+from risjam.storage.rundir import read_config
 from risjam.storage.schema import COLLAPSE_DIAGNOSIS, system_name, write_table
 
 NOISE_DRAWS = 64  # exploration draws per (seed, slot)
@@ -111,19 +113,22 @@ def diagnose_run(run_dir: Path, config: dict, rng: np.random.Generator) -> list[
 
 
 def diagnose(results: str | Path, seed: int = 0) -> pd.DataFrame:
-    """The :data:`COLLAPSE_DIAGNOSIS` table of every learned run listed in ``results/gathered.json``."""
+    """The :data:`COLLAPSE_DIAGNOSIS` table of every learned run listed in ``results/gathered.json``, or, without one
+    (a sweep directory), of every run directory beneath ``results``."""
     from risjam.systems.registry import LEARNED
 
+    results = Path(results)
     runs = indexed_runs(results)
-    if runs is None:
-        raise RisjamError(f"{results} has no gathered.json: run reproduce-all (or gather) first")
+    if runs is None:  # a sweep directory: every run directory beneath it
+        runs = [GatheredRun(p, read_config(p), None) for p in find_runs(results)]
     learned = [r for r in runs if r.config.get("algo") in LEARNED and (r.path / "policy.pt").is_file()]
     if not learned:
-        raise RisjamError(f"{results} lists no learned run with a policy.pt")
+        raise RisjamError(f"{results} holds no learned run with a policy.pt")
     rng = np.random.default_rng(seed)
-    rows = [row for r in learned for row in diagnose_run(r.path, r.config, rng)]
+    rows = [{"run": r.path.relative_to(results).as_posix(), **row}
+            for r in learned for row in diagnose_run(r.path, r.config, rng)]
     df = pd.DataFrame(rows, columns=list(COLLAPSE_DIAGNOSIS.columns))
-    return df.sort_values(["algo", "n_elements", "seed"], kind="stable").reset_index(drop=True)
+    return df.sort_values(["run", "algo", "n_elements", "seed"], kind="stable").reset_index(drop=True)
 
 
 def write_diagnosis(results: str | Path, seed: int = 0) -> Path:

@@ -35,9 +35,13 @@ LAST_EPISODES = 100  # training episodes the saturation is averaged over
 
 
 def _comparable(config: dict) -> tuple[str, str]:
-    """The scenario and the hyperparameters other than the learner options, as canonical JSON."""
+    """The resolved scenario (keys a record predates take their legacy values) and the hyperparameters other than
+    the learner options, as canonical JSON."""
+    from risjam.scenario import scenario_from_record
+
+    sc = scenario_from_record(config["scenario"]).to_dict()
     hp = {k: v for k, v in config["hyperparameters"].items() if k not in LEARNER_OPTIONS}
-    return json.dumps(config["scenario"], sort_keys=True), json.dumps(hp, sort_keys=True)
+    return json.dumps(sc, sort_keys=True, default=lambda x: np.asarray(x).tolist()), json.dumps(hp, sort_keys=True)
 
 
 def _options(config: dict) -> dict:
@@ -45,13 +49,17 @@ def _options(config: dict) -> dict:
     return {k: hp.get(k, default) for k, default in LEARNER_OPTIONS.items()} | {"gamma": float(hp["gamma"])}
 
 
-def _wall(run: Path) -> tuple[float, float]:
+def _wall(run: Path) -> tuple[float, float, float]:
+    """(train_s, test_s, job_s) of ``timing.json``; NaN where not recorded, and for the training of a resumed run
+    (its file holds the last part only)."""
+    nan = float("nan")
     path = run / "timing.json"
     if not path.is_file():
-        return float("nan"), float("nan")
+        return nan, nan, nan
     t = json.loads(path.read_text())
-    train_s = float("nan") if t.get("resumed") else float(t.get("train_s", float("nan")))  # resumed: a part only
-    return train_s, float(t.get("test_s", float("nan")))
+    train_s = nan if t.get("resumed") else float(t.get("train_s", nan))
+    test_s = float(t.get("test_s", nan))
+    return train_s, test_s, float(t.get("job_s", train_s + test_s))
 
 
 def point_rows(label: str, run: Path) -> list[dict]:
@@ -67,7 +75,7 @@ def point_rows(label: str, run: Path) -> list[dict]:
     steps = read_table(run / "test" / "steps.csv", TEST_STEPS)
     steps = steps[steps.nominal]
     train = read_table(run / "train.csv", TRAIN)
-    opts, (train_s, test_s) = _options(config), _wall(run)
+    opts, (train_s, test_s, job_s) = _options(config), _wall(run)
     rows = []
     for T in sorted(episodes.duration_s.unique()):
         frozen = frozen_flights(steps, duration_s=T).set_index("seed")
@@ -85,7 +93,7 @@ def point_rows(label: str, run: Path) -> list[dict]:
                          "saturation_last100": float(last.saturation.mean()),
                          "accel_saturation_last100": float(last.accel_saturation.mean()),
                          "train_episodes": int(train[train.seed == seed].episode.max()),
-                         "train_s": train_s, "test_s": test_s})
+                         "train_s": train_s, "test_s": test_s, "job_s": job_s})
     return rows
 
 

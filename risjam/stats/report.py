@@ -338,7 +338,16 @@ def ablation_markdown(results: str | Path) -> str:
     base = Path(results) / ABLATION_DIR
     if not (has_table(base / "ablation.csv") and has_table(base / "ablation_summary.csv")):
         return ""
+    from risjam.stats.ablation import COMMITTED_POINTS
+
     per, summ = read_table(base / "ablation.csv", ABLATION), read_table(base / "ablation_summary.csv", ABLATION_SUMMARY)
+    diag = collapse_diagnosis_of(base)  # the sweep's own diagnosis (risjam results diagnose-collapse), if run
+    run_of = {label: Path(rel).relative_to(ABLATION_DIR).as_posix() for label, rel in COMMITTED_POINTS
+              if Path(rel).is_relative_to(ABLATION_DIR)}
+
+    def why(point: str, seed: int) -> list[str]:
+        d = None if diag is None else diag[(diag.run == run_of.get(point)) & (diag.seed == seed)]
+        return ["–", "–"] if d is None or d.empty else [f"{d.dead_share.iloc[0]:.2f}", d.lock.iloc[0]]
     ci = lambda m, lo, hi: f"{m:.3f} [{lo:.3f}, {hi:.3f}]" if np.isfinite(lo) else f"{m:.3f}"  # noqa: E731
     rows = [[r.point, f"{r.duration_s:g}", r.seeds, ci(r.rate, r.rate_lo, r.rate_hi),
              "–" if r.verdict == "reference" else f"{r.vs_paper:+.3f} [{r.vs_paper_lo:+.3f}, {r.vs_paper_hi:+.3f}]",
@@ -349,7 +358,7 @@ def ablation_markdown(results: str | Path) -> str:
               f"{r.closest_bs_m:.1f}", f"{r.closest_ris_m:.1f}", f"{r.frozen_share:.2f}",
               f"{r.saturation_last100:.2f}",
               "–" if not np.isfinite(r.accel_saturation_last100) else f"{r.accel_saturation_last100:.2f}",
-              "–" if not np.isfinite(r.train_s) else f"{r.train_s / 60:.0f}"]
+              *why(r.point, r.seed), "–" if not np.isfinite(r.job_s) else f"{r.job_s / 60:.0f}"]
              for r in per.itertuples(index=False)]
     return ("\n### The reward ablation: TD3 N=20 on rate-aligned rewards (sensitivity/aligned, 3 seeds)\n\n"
             "rate: mean over seeds [Welch 95 % t CI]; vs paper: rate − the paper point's, Welch 95 % CI, p and verdict "
@@ -358,10 +367,11 @@ def ablation_markdown(results: str | Path) -> str:
             "frozen share ≥ 0.5.\n\n"
             + table(["point", "T (s)", "seeds", "rate", "vs paper", "p", "verdict", "reached", "seeds reaching",
                      "closest BS", "closest RIS", "collapsed"], rows)
-            + "\n\nPer seed (saturation over the last 100 training episodes; training minutes of the 3-seed "
-              "ensemble, where recorded):\n\n"
+            + "\n\nPer seed (saturation over the last 100 training episodes; dead share and bound held: the final "
+              "actor on the training mission, sensitivity/aligned/collapse_diagnosis.csv; job minutes: training and "
+              "test of the 3-seed ensemble, where recorded):\n\n"
             + table(["point", "seed", "T (s)", "rate", "reached", "median distance", "closest BS", "closest RIS",
-                     "frozen share", "saturation", "accel. saturation", "train min"], seeds) + "\n")
+                     "frozen share", "saturation", "accel. saturation", "dead share", "bound held", "job min"], seeds) + "\n")
 
 
 def write(results: str | Path, out_dir: str | Path | None = None, n_boot: int = N_BOOT,

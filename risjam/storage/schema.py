@@ -501,6 +501,7 @@ COLLAPSE = Table(
 COLLAPSE_DIAGNOSIS = Table(
     "collapse_diagnosis",
     {
+        "run": "string",  # the run directory, relative to the results (or sweep) directory diagnosed
         "algo": "string",
         "n_elements": "int64",
         "seed": "int64",
@@ -516,7 +517,7 @@ COLLAPSE_DIAGNOSIS = Table(
         "mean_speed": "float64",  # m/s over the slots
         "min_altitude_m": "float64",
     },
-    ("algo", "n_elements", "seed"),
+    ("run", "algo", "n_elements", "seed"),
     "Why a seed collapses (risjam.protocol.collapse): the final actor on its own flight against the flight envelope.",
 )
 
@@ -546,10 +547,11 @@ ABLATION = Table(
         "train_episodes": "int64",
         "train_s": "float64",  # wall seconds of the run's training (the whole seed ensemble; NaN: not recorded)
         "test_s": "float64",
+        "job_s": "float64",  # wall seconds of the whole job, training and test (the sweep's record where older)
     },
     ("point", "seed", "duration_s"),
     "The rate-aligned reward ablation per point, seed and T (risjam.stats.ablation).",
-    optional=("accel_saturation_last100", "train_s", "test_s"),  # NaN: a run recorded before them
+    optional=("accel_saturation_last100", "train_s", "test_s", "job_s"),  # NaN: a run recorded before them
 )
 
 ABLATION_SUMMARY = Table(
