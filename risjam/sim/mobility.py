@@ -163,6 +163,16 @@ def _project(u: np.ndarray, v: np.ndarray, v_min: float, v_max: float, sin_p: fl
 
 
 @njit(cache=True, error_model="numpy")
+def _scaled_slot(q, v, a, w, delta, v_min, v_max, sin_p, qn, vn) -> None:
+    """a <- s a with s = _scale(v, w = a δ); qn, vn <- (1a), (1c) of the slot under it."""
+    s = _scale(v, w, v_min, v_max, sin_p)
+    for k in range(3):
+        a[k] = s * a[k]
+        qn[k] = q[k] + v[k] * delta + 0.5 * a[k] * (delta * delta)
+        vn[k] = v[k] + a[k] * delta
+
+
+@njit(cache=True, error_model="numpy")
 def _step_rows(q, v, a_req, a_max, delta, v_min, v_max, sin_p, z_min, project, q_out, v_out, a_out) -> None:
     """mobility.step on rows (B, 3): clip (1d), project (``project``) and scale for (1e)-(1f), keep or blend with the
     pull-up to stay safe, (1a), (1c)."""
@@ -185,20 +195,12 @@ def _step_rows(q, v, a_req, a_max, delta, v_min, v_max, sin_p, z_min, project, q
             for k in range(3):
                 a[k] = min(max((u[k] - v[i, k]) / delta, -a_max), a_max)
                 w[k] = a[k] * delta
-        s = _scale(v[i], w, v_min, v_max, sin_p)
-        for k in range(3):
-            a[k] = s * a[k]
-            qn[k] = q[i, k] + v[i, k] * delta + 0.5 * a[k] * d2
-            vn[k] = v[i, k] + a[k] * delta
+        _scaled_slot(q[i], v[i], a, w, delta, v_min, v_max, sin_p, qn, vn)
         if project and v[i, 2] >= 0 and not _safe(qn[2], vn[0], vn[1], vn[2], z_min, a_max, delta):
             a[2] = max(a[2], -v[i, 2] / delta)  # end the slot level or climbing: inside the safe set
             for k in range(3):
                 w[k] = a[k] * delta
-            s = _scale(v[i], w, v_min, v_max, sin_p)
-            for k in range(3):
-                a[k] = s * a[k]
-                qn[k] = q[i, k] + v[i, k] * delta + 0.5 * a[k] * d2
-                vn[k] = v[i, k] + a[k] * delta
+            _scaled_slot(q[i], v[i], a, w, delta, v_min, v_max, sin_p, qn, vn)
         if not _safe(qn[2], vn[0], vn[1], vn[2], z_min, a_max, delta):
             _pull_up(v[i], a_max, delta, a_up)
             lo, hi = 0.0, 1.0  # invariant: lo feasible (λ = 0 is the pull-up)
