@@ -36,11 +36,11 @@ LAST_EPISODES = 100  # training episodes the saturation is averaged over
 
 def _comparable(config: dict) -> tuple[str, str]:
     """The resolved scenario (keys a record predates take their legacy values) and the hyperparameters other than
-    the learner options, as canonical JSON."""
+    the learner options and γ (the ablation varies it with the potential), as canonical JSON."""
     from risjam.scenario import scenario_from_record
 
     sc = scenario_from_record(config["scenario"]).to_dict()
-    hp = {k: v for k, v in config["hyperparameters"].items() if k not in LEARNER_OPTIONS}
+    hp = {k: v for k, v in config["hyperparameters"].items() if k not in LEARNER_OPTIONS and k != "gamma"}  # ablated
     return json.dumps(sc, sort_keys=True, default=lambda x: np.asarray(x).tolist()), json.dumps(hp, sort_keys=True)
 
 
