@@ -98,6 +98,7 @@ def test_diagnosis_reads_the_v_min_lock_and_agrees_with_the_flight(tmp_path):
     "scale" no slot applies any of it; seed 1 accelerates gently and is never dead.  The dead share is checked
     against the flight itself, flown independently through BatchSim (applied acceleration = ΔV/δ)."""
     from risjam.protocol.collapse import diagnose
+    from risjam.protocol.evaluate import TEST_STREAM
     from risjam.scenario import scenario_from_record
     from risjam.storage.rundir import read_config
     from risjam.systems.training import load_policy, make_sim
@@ -107,7 +108,7 @@ def test_diagnosis_reads_the_v_min_lock_and_agrees_with_the_flight(tmp_path):
     sc = scenario_from_record(read_config(run)["scenario"])
     policy = load_policy(run)
     sim = make_sim("td3", sc)
-    obs, v_prev, dead = sim.reset([(2**31 - 1, 0)] * 2), sim.v.copy(), np.zeros(2)
+    obs, v_prev, dead = sim.reset([(TEST_STREAM, 0)] * 2), sim.v.copy(), np.zeros(2)
     for _ in range(sc.n_steps):
         res = sim.step(policy.act(obs.reshape(2, 1, -1)).reshape(2, -1))
         dead += np.abs((res.velocity - v_prev) / sc.delta).max(axis=1) < 1e-9

@@ -59,6 +59,7 @@ def _bound_held(q: np.ndarray, v: np.ndarray, sc) -> np.ndarray:
 
 def diagnose_run(run_dir: Path, config: dict, rng: np.random.Generator) -> list[dict]:
     """The diagnosis rows of one learned run (one per seed)."""
+    from risjam.protocol.evaluate import TEST_STREAM
     from risjam.systems.td3 import TD3Config
     from risjam.systems.training import load_policy, make_sim, system_scenario
 
@@ -72,7 +73,7 @@ def diagnose_run(run_dir: Path, config: dict, rng: np.random.Generator) -> list[
     sim = make_sim(algo, sc, clock=policy.clock)
     seeds = policy.seeds
     S, K = len(seeds), NOISE_DRAWS
-    obs = sim.reset([(2**31 - 1, 0)] * S)  # the test protocol's first episode key (risjam.protocol.evaluate)
+    obs = sim.reset([(TEST_STREAM, 0)] * S)  # the test protocol's first episode key
     acc = {k: np.zeros(S) for k in ("acc_sat", "phase_sat", "dead", "live_own", "live_project", "kept", "speed")}
     locks = [[] for _ in range(S)]
     min_z = np.full(S, np.inf)
