@@ -476,6 +476,55 @@ def test_project_ends_the_dead_zone_of_scale(kind):
     assert np.all(mobility.safe(q1, v1, SC_FLOOR))
 
 
+def _nearest_in_box_bruteforce(u, v, sc):
+    """The velocity nearest to u that keeps (1e)-(1f) and the (1d) box |x - v| <= A_max δ: a 41³ grid over the box,
+    zoomed in five times around the best feasible point (no use of the code's sphere-and-faces argument)."""
+    h = sc.a_max * sc.delta
+    lo, hi, best = v - h, v + h, None
+    sin_p = math.sin(sc.pitch_max_rad)
+    for _ in range(6):
+        g = np.stack(np.meshgrid(*[np.linspace(lo[k], hi[k], 41) for k in range(3)], indexing="ij"), -1).reshape(-1, 3)
+        sp = np.linalg.norm(g, axis=1)
+        g = g[(sp >= sc.v_min) & (sp <= sc.v_max) & (np.abs(g[:, 2]) <= sin_p * sp)]
+        d = np.linalg.norm(g - u, axis=1)
+        i = int(np.argmin(d))
+        if best is None or d[i] < best[0]:
+            best = (float(d[i]), g[i])
+        width = (hi - lo) / 10
+        lo, hi = np.maximum(best[1] - width, v - h), np.minimum(best[1] + width, v + h)
+    return best
+
+
+# A state of the retrained DDPG N=40 seed 2 (results/sensitivity/envelope/): at V_min, requesting a corner that brakes
+COLLAPSED_CORNER = (np.array([1.647, 1.133, 0.066]), np.array([-1.0, 1.0, -1.0]))
+
+
+def test_project_turns_the_corner_where_the_alternating_projections_stall():
+    """At V_min with a braking corner request the projections onto the envelope and the (1d) box creep towards the
+    box's corner and stall outside the envelope; the step must still apply the nearest feasible target in the box
+    (it applied 0.6 % of the request before the sphere-and-faces fallback)."""
+    v, a = COLLAPSED_CORNER
+    a = a * SC_PROJECT.a_max
+    _, v1, a1 = mobility.step(np.array([[0.0, 0.0, 500.0]]), v[None, :], a[None, :], SC_PROJECT)
+    u = v + a * SC_PROJECT.delta
+    ref, _ = _nearest_in_box_bruteforce(u, v, SC_PROJECT)
+    check_velocity(v1[0], SC_PROJECT)
+    assert float(np.linalg.norm(v1[0] - u)) <= ref + 1e-9
+    assert np.linalg.norm(a1[0]) > 0.5 * np.linalg.norm(a)
+
+
+def test_project_is_the_nearest_feasible_target_in_the_box_at_v_min():
+    """Braking corner requests at V_min (where 5 % of them stalled): the applied target V + a δ is the feasible point
+    of the (1d) box nearest to the request, against the brute-force grid."""
+    rng = np.random.default_rng(11)
+    q, v, a_req = _boundary_states("v_min", 60, rng, SC_PROJECT)
+    _, v1, _ = mobility.step(q, v, a_req, SC_PROJECT)
+    u = v + a_req * SC_PROJECT.delta
+    excess = [float(np.linalg.norm(v1[i] - u[i])) - _nearest_in_box_bruteforce(u[i], v[i], SC_PROJECT)[0]
+              for i in range(len(v))]
+    assert max(excess) <= 1e-6, max(excess)
+
+
 @settings(max_examples=30, deadline=None)
 @given(v=feasible_velocity(SC_FLOOR), height=st.floats(0.0, 150.0), seed=st.integers(0, 2**31),
        kind=st.sampled_from(["dive", "dive_and_brake_late", "slow_dive", "random"]))

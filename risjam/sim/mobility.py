@@ -12,8 +12,10 @@ the same transition for every action and gets no gradient to leave: the committe
 the pitch limit (``risjam.protocol.collapse``).  ``envelope_rule = "project"`` applies the feasible part of the
 request instead: when V + A δ breaks (1e)-(1f), that target velocity is replaced by its nearest feasible velocity
 (:func:`project_velocity`: pitch clamped to ±ϑ in its vertical plane, then speed clamped to [V_min, V_max]),
-alternated with the (1d) box around V until the point is in both (the corner where the box cuts the envelope), and
-the acceleration (V' - V)/δ is then scaled as above, which keeps (1a), (1c)-(1f) exact whatever the iteration left.
+alternated with the (1d) box around V until the point is in both (the corner where the box cuts the envelope).
+Where those stall outside the envelope (braking corner requests at V_min: 5 % of them), the nearest point of the speed
+sphere inside the box is taken instead, by enumerating the box faces it touches (``_sphere_in_box``).  Then
+the acceleration (V' - V)/δ is scaled as above, which keeps (1a), (1c)-(1f) exact whatever the iteration left.
 Braking at V_min then still turns the UAV; a descent request at the floor keeps its horizontal part (below).
 
 Each constraint is a quadratic inequality in s; its boundary points are the real roots in [0, 1].  The largest
@@ -163,6 +165,46 @@ def _project(u: np.ndarray, v: np.ndarray, v_min: float, v_max: float, sin_p: fl
 
 
 @njit(cache=True, error_model="numpy")
+def _sphere_in_box(u, v, h, v_min, v_max, sin_p, out) -> bool:
+    """out <- the feasible velocity nearest to u on the speed sphere ||x|| = r inside the (1d) box |x - v| <= h per
+    axis (r = V_min when u is slower, else V_max); False if no candidate is feasible.  On a sphere cut by a box the
+    nearest point clamps some axes to a face and radially projects the rest onto the sphere's remaining circle, so
+    the 27 patterns (each axis free, at v - h or at v + h) hold it; the pitch limit (1f) is checked, not enforced.
+    The fallback where the alternating projections stall in a corner of the box (braking at V_min)."""
+    r = v_min if _norm3(u[0], u[1], u[2]) < v_min else v_max
+    best = np.inf
+    x = np.empty(3)
+    for pattern in range(27):
+        code, fixed2, free2 = pattern, 0.0, 0.0
+        for k in range(3):
+            c = code % 3
+            code //= 3
+            if c == 0:
+                x[k] = u[k]
+                free2 += u[k] * u[k]
+            else:
+                x[k] = v[k] - h if c == 1 else v[k] + h
+                fixed2 += x[k] * x[k]
+        rem = r * r - fixed2
+        if rem < 0 or free2 == 0.0:
+            continue
+        f = math.sqrt(rem / free2)
+        code, ok = pattern, True
+        for k in range(3):
+            if code % 3 == 0:
+                x[k] = u[k] * f
+                ok = ok and abs(x[k] - v[k]) <= h * (1 + 1e-12)
+            code //= 3
+        if not ok or not _feasible(x[0], x[1], x[2], v_min, v_max, sin_p, _TOL):
+            continue
+        d = _norm3(x[0] - u[0], x[1] - u[1], x[2] - u[2])
+        if d < best:
+            best = d
+            out[0], out[1], out[2] = x[0], x[1], x[2]
+    return best < np.inf
+
+
+@njit(cache=True, error_model="numpy")
 def _scaled_slot(q, v, a, w, delta, v_min, v_max, sin_p, qn, vn) -> None:
     """a <- s a with s = _scale(v, w = a δ); qn, vn <- (1a), (1c) of the slot under it."""
     s = _scale(v, w, v_min, v_max, sin_p)
@@ -192,6 +234,12 @@ def _step_rows(q, v, a_req, a_max, delta, v_min, v_max, sin_p, z_min, project, q
                     u[k] = min(max(vn[k], v[i, k] - a_max * delta), v[i, k] + a_max * delta)
                 if _feasible(u[0], u[1], u[2], v_min, v_max, sin_p, _TOL):
                     break
+            else:  # stalled in a corner of the box: the nearest feasible point on the speed sphere, if any
+                for k in range(3):
+                    cand[k] = v[i, k] + w[k]
+                if _sphere_in_box(cand, v[i], a_max * delta, v_min, v_max, sin_p, vn):
+                    for k in range(3):
+                        u[k] = vn[k]
             for k in range(3):
                 a[k] = min(max((u[k] - v[i, k]) / delta, -a_max), a_max)
                 w[k] = a[k] * delta
