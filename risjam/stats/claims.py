@@ -86,6 +86,8 @@ class Claim:
     group: str = "paper"
 
 
+#: groups of claims the paper makes (verdicts Reproduced / Contradicted); the others compare with a reference
+PAPER_GROUPS = ("paper", "aligned")
 SYSTEM_NAMES = {"td3-20": "td3 N=20", "td3-40": "td3 N=40", "ddpg-20": "ddpg N=20", "ddpg-40": "ddpg N=40",
      "baseline1": "baseline1 N=0", "baseline2": "baseline2 N=20", "cophase": "straight-cophase N=20"}
 _RIS = ("td3-20", "td3-40", "ddpg-20", "ddpg-40", "baseline2")
@@ -198,7 +200,7 @@ def evaluate_claims(claims: Sequence[Claim], scores: dict[str, SystemScores], co
             make = lambda s, w: test_term(scores[s], c.metric, how, common, w)  # noqa: E731
         side_a = [make(s, w) for s, w in c.side_a]
         side_b = [make(s, w) for s, w in c.side_b]
-        words = ("Reproduced", "Contradicted", "Inconclusive") if c.group == "paper" else (
+        words = ("Reproduced", "Contradicted", "Inconclusive") if c.group in PAPER_GROUPS else (
             "Better", "Worse", "Inconclusive")
         rows.append({"claim_id": c.claim_id, "group": c.group, "figure": c.figure, "statement": c.statement,
                      "metric": c.metric, "duration": duration, "system_a": _side_name(c.side_a),

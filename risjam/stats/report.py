@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from risjam.stats import findings as fd
+from risjam.stats.aligned import aligned_markdown
 from risjam.stats.claims import VERDICT_RULE, compute
 from risjam.stats.markdown import interval, markdown_table, number, table
 from risjam.stats.measures import PAPER_MAX_EPISODE, PLANNER_SYSTEM, measure
@@ -427,6 +428,7 @@ def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, ob
             + proximity_markdown(tables.get("ris_proximity"))
             + collapse_markdown(tables.get("collapse"), collapse_diagnosis_of(results))
             + gap_split_markdown(results) + ris_gain_markdown(results) + ablation_markdown(results)
+            + aligned_markdown(results)
             + reference_markdown(results))
 
 

@@ -579,6 +579,38 @@ ABLATION_SUMMARY = Table(
     optional=("rate_lo", "rate_hi", "vs_paper", "vs_paper_lo", "vs_paper_hi", "vs_paper_p"),  # NaN: the reference
 )
 
+# --- the rate-aligned learners against the optimum (risjam.stats.aligned; results/aligned/optimum.csv) ---
+ALIGNED_OPTIMUM = Table(
+    "aligned_optimum",
+    {
+        "algo": "string",  # a rate-aligned system (<system>-aligned)
+        "n_elements": "int64",
+        "duration_s": "float64",
+        "seeds": "int64",
+        "rate": "float64",  # mean over seeds of the mean test rate at the nominal jammer, bit/s/Hz
+        "rate_lo": "float64",  # Welch 95 % t CI over seeds
+        "rate_hi": "float64",
+        "reached": "float64",  # mean share of test episodes ending within the goal radius
+        "seeds_reaching": "int64",  # seeds with reached >= 0.5
+        "rate_plan": "string",  # the admissible rate-optimal plan of the same N (run directory; "" if none)
+        "rate_plan_rate": "float64",
+        "of_rate_plan": "float64",  # rate / rate_plan_rate, and its CI (the plan is a constant)
+        "of_rate_plan_lo": "float64",
+        "of_rate_plan_hi": "float64",
+        "return_plan": "string",  # the return-optimal plan under the aligned reward ("" if not planned)
+        "return_plan_rate": "float64",
+        "return_plan_return": "float64",  # its aligned return (gamma 0.997) from q_0, trajectory episodes
+        "learner_return": "float64",  # mean over seeds of the learner's aligned return
+        "rate_of_return_plan": "float64",  # rate / return_plan_rate
+        "return_of_return_plan": "float64",  # learner_return / return_plan_return
+    },
+    ("algo", "n_elements", "duration_s"),
+    "Per rate-aligned system and T: its rate as a fraction of the admissible rate-optimal plan, and its rate and "
+    "aligned return as fractions of the return-optimal plan under the aligned reward.",
+    optional=("rate_plan_rate", "of_rate_plan", "of_rate_plan_lo", "of_rate_plan_hi", "return_plan_rate",
+              "return_plan_return", "rate_of_return_plan", "return_of_return_plan", "rate_lo", "rate_hi"),
+)
+
 GOAL_REACH = Table(
     "goal_reach",
     {
