@@ -94,22 +94,27 @@ class RewardOptions:
 
 #: the paper's reward, eq-reward
 PAPER_REWARD = RewardOptions()
+#: the aligned reward's terminal penalty w, in units of ζ (a metre short of q_F at T costs what a metre of progress
+#: earns); with ``shaping = "potential"`` it is the rate-aligned reward of the learners (``risjam.stats.returns``)
+ALIGNED_PENALTY_PER_ZETA = 1.0
 
 
 def slot_reward(rate: np.ndarray, d_prev: np.ndarray, d: np.ndarray, zeta: float,
                 options: RewardOptions = PAPER_REWARD, last: bool | np.ndarray = False) -> np.ndarray:
     """r_t of eq-reward, or its variant under ``options``: the one place the reward is computed.
 
-    rate R_U^t, d_prev = ||q_{t-1} - q_F||, d = ||q_t - q_F||: arrays of one shape; ``last``: slot t is the last,
-    T_w (a bool, or a bool array of that shape).  The paper's reward is evaluated as ``rate + ζ (d_prev - d)`` with no
-    other operation, so its numbers are unchanged bit for bit.
+    rate R_U^t, d_prev = ||q_{t-1} - q_F||, d = ||q_t - q_F||: arrays of one shape (or broadcasting); ``last``: slot
+    t is the last, T_w (a bool, or a bool array of that shape).  Arithmetic only, so numpy arrays and torch tensors
+    (with ``last`` a bool tensor; differentiable, the planner's) alike.  The paper's reward is evaluated as
+    ``rate + ζ (d_prev - d)`` with no other operation, so its numbers are unchanged bit for bit; the terminal
+    penalty is subtracted as ``w d last`` (exactly w d at the last slot, exactly 0 elsewhere).
     """
     if options.shaping == "paper":
         r = rate + zeta * (d_prev - d)
     else:  # "potential": ζ (d_{t-1} - γ d_t)
         r = rate + zeta * (d_prev - options.gamma * d)
     if options.terminal_penalty:
-        r = np.where(last, r - options.terminal_penalty * d, r)
+        r = r - options.terminal_penalty * d * last
     return r
 
 

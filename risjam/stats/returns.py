@@ -12,10 +12,10 @@ The rewards of a row (:func:`default_specs`):
 * ``paper``: eq-reward, r_t = R_U^t + ζ (d_{t-1} - d_t), discounted at the paper's γ = 0.99 (the learners'
   objective) and undiscounted (γ = 1).
 * ``aligned``: potential shaping ζ (d_{t-1} - γ d_t) (Ng, Harada & Russell, ICML 1999) with the terminal penalty
-  w = ζ (:data:`ALIGNED_PENALTY_PER_ZETA`: a metre short of q_F at T costs what a metre of progress earns, on top of
-  the potential's own -γ^{T_w} ζ d_{T_w}), at γ = 0.997 (:data:`ALIGNED_GAMMA`: 1/(1 - γ) = 333 slots, one mission
-  of T_w = 300) and undiscounted.  Its return is Σ_t γ^{t-1} R_U^t + ζ d_0 - γ^{T_w-1} (γ ζ + w) d_{T_w}: the
-  discounted rate, a constant, and (1b) as a penalty.
+  w = ζ (:data:`~risjam.sim.batch.ALIGNED_PENALTY_PER_ZETA`: a metre short of q_F at T costs what a metre of
+  progress earns, on top of the potential's own -γ^{T_w} ζ d_{T_w}), at γ = 0.997 (:data:`ALIGNED_GAMMA`:
+  1/(1 - γ) = 333 slots, one mission of T_w = 300) and undiscounted.  Its return is
+  Σ_t γ^{t-1} R_U^t + ζ d_0 - γ^{T_w-1} (γ ζ + w) d_{T_w}: the discounted rate, a constant, and (1b) as a penalty.
 
 The per-slot reward is :func:`risjam.sim.batch.slot_reward`, the one place it is computed (the simulator's); d_0 =
 ||q_0 - q_F|| comes from the run's scenario (config.json), R_U^t and d_t = ||q_t - q_F|| of slots t = 1..T_w from its
@@ -36,13 +36,13 @@ import numpy as np
 import pandas as pd
 
 from risjam.errors import RisjamError
-from risjam.sim.batch import RewardOptions, slot_reward
+from risjam.sim.batch import ALIGNED_PENALTY_PER_ZETA, RewardOptions, slot_reward
 from risjam.storage.gather import gather, indexed_runs, tables
 from risjam.storage.schema import RETURNS, read_table, validate, write_table
 
 PAPER_GAMMA = 0.99  # Table II
 ALIGNED_GAMMA = 0.997  # a horizon 1/(1 - γ) of about one mission (T_w = 300 slots)
-ALIGNED_PENALTY_PER_ZETA = 1.0  # the aligned reward's terminal penalty w, in units of ζ
+# ALIGNED_PENALTY_PER_ZETA (w / ζ) lives in risjam.sim.batch, the lowest room that the planner can import too
 EPISODE = ["algo", "n_elements", "seed", "duration_s", "episode"]
 ROW = ["algo", "n_elements", "seed", "duration_s"]
 

@@ -85,6 +85,11 @@ reconstructed by ``untrained.learned_start``), because the problem has many loca
 reconstructed from its positions (:func:`accelerations_from_positions`, exact up to the CSV's rounding) rather than
 its positions taken as a start, since the decision variables are accelerations and the replay through
 ``mobility.step`` then keeps the start feasible.  A plan or run recorded without ``objective`` is a "rate" plan.
+``reward = "aligned"`` (``--hp reward=aligned``, with ``--hp gamma=0.997``, the aligned learners' γ) maximises the
+return of the rate-aligned reward the learners now train on instead (``planner_solver.reward_options``: potential
+shaping ζ (d_{t-1} - γ d_t) and the terminal penalty -w d_{T_w}, w = ζ; its return is Σ_t γ^{t-1} R_U^t + ζ d_0 -
+γ^{T_w-1} (γ ζ + w) d_{T_w}), and the start ``learned`` is then ranked by that return; a plan recorded without
+``reward`` is a "paper" one.
 
 Replay.  The plan stored is the acceleration schedule *applied* by ``mobility.step`` when the optimised requests are
 flown from q_0 (identical to the requests whenever the margins held, which ``scaled_slots`` counts); so the replay
@@ -120,7 +125,7 @@ import numpy as np
 from risjam.errors import RisjamError, did_you_mean
 from risjam.scenario import Scenario
 from risjam.sim import mobility
-from risjam.systems.planner_solver import Model, discounted_return, solve
+from risjam.systems.planner_solver import REWARDS, Model, discounted_return, reward_options, solve
 
 ALGO = "baseline3"
 STARTS = ("straight", "via-bs", "via-ris")
@@ -133,7 +138,8 @@ PAPER_GAMMA = 0.99  # the learners' discount (Table II)
 FAR_FIELD_STANDOFF_M = 10.0
 #: settings added after plans were first recorded, with the value those plans were made with: recorded (to_dict)
 #: only when set otherwise, so every earlier plan cache and config.json still matches its settings
-_LATER_SETTINGS = {"ris_standoff_m": 0.0, "objective": "rate", "gamma": PAPER_GAMMA, "learned_from": "results"}
+_LATER_SETTINGS = {"ris_standoff_m": 0.0, "objective": "rate", "gamma": PAPER_GAMMA, "learned_from": "results",
+                   "reward": "paper"}
 #: settings of the "return" objective (and of the learned start): always recorded when they are in use
 _RETURN_SETTINGS = ("gamma",)
 
@@ -164,6 +170,7 @@ class PlannerConfig:
     evaluate_dinkelbach: bool = True  # score the chosen plan with Dinkelbach phases on the K planning draws
     objective: str = "rate"  # "rate": (P1)'s mean rate with (1b); "return": the learners' return, no (1b)
     gamma: float = PAPER_GAMMA  # "return": the discount γ of the return (the learners')
+    reward: str = "paper"  # "return": "paper" (eq-reward) or "aligned" (the aligned learners'; use gamma = 0.997)
     learned_from: str = "results"  # start "learned": the results directory of the committed flights (relative path)
 
     def to_dict(self) -> dict[str, Any]:
@@ -175,6 +182,10 @@ class PlannerConfig:
             if d[key] == legacy and key not in keep:
                 del d[key]
         return d
+
+    def reward_options(self, zeta: float):
+        """The ``batch.RewardOptions`` of the return (and of the learned start's ranking) at the scenario's ζ."""
+        return reward_options(self.reward, self.gamma, zeta)
 
     @property
     def ris_distance_m(self) -> float:
@@ -223,6 +234,8 @@ def planner_config(overrides: Mapping[str, Any] | None = None, base: PlannerConf
     cfg = PlannerConfig(**{**asdict(base), **values})
     if cfg.objective not in OBJECTIVES:
         raise RisjamError(f"planner setting 'objective': choose {' or '.join(OBJECTIVES)} (got {cfg.objective!r})")
+    if cfg.reward not in REWARDS:
+        raise RisjamError(f"planner setting 'reward': choose {' or '.join(REWARDS)} (got {cfg.reward!r})")
     if not 0.0 < cfg.gamma <= 1.0:
         raise RisjamError(f"planner setting 'gamma' must lie in (0, 1] (got {cfg.gamma})")
     if LEARNED_START in cfg.starts and not cfg.learned_from:
@@ -488,7 +501,8 @@ def plan(sc: Scenario, cfg: PlannerConfig | None = None, log: Callable[[str], No
 
         t1 = time.perf_counter()
         flown = fly(sc, applied, keys, dinkelbach_solver(sc) if sc.ris else None)
-        obj_dk = float((discounted_return(flown["rate"], flown["position"], sc, cfg.gamma) if by_return
+        obj_dk = float((discounted_return(flown["rate"], flown["position"], sc, cfg.gamma,
+                                          options=cfg.reward_options(sc.zeta)) if by_return
                         else flown["rate"]).mean())
         sec_dk = time.perf_counter() - t1
     final = float(np.linalg.norm(q[-1] - sc.q_goal))

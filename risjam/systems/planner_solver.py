@@ -19,7 +19,21 @@ import numpy as np
 
 from risjam.scenario import Scenario
 from risjam.sim import channels as ch
-from risjam.sim.batch import PAPER_REWARD, slot_reward
+from risjam.sim.batch import ALIGNED_PENALTY_PER_ZETA, PAPER_REWARD, RewardOptions, slot_reward
+
+#: the rewards of the "return" objective: the paper's eq-reward, or the rate-aligned reward of the learners we train
+REWARDS = ("paper", "aligned")
+
+
+def reward_options(reward: str, gamma: float, zeta: float) -> RewardOptions:
+    """The reward ``reward`` of :data:`REWARDS` as ``batch.RewardOptions``: ``"paper"``, eq-reward
+    (``batch.PAPER_REWARD``); ``"aligned"``, the potential shaping ζ (d_{t-1} - γ d_t) at ``gamma`` with the terminal
+    penalty w = ``batch.ALIGNED_PENALTY_PER_ZETA`` ζ (the aligned learners' reward, ``risjam.stats.returns``)."""
+    if reward == "paper":
+        return PAPER_REWARD
+    if reward == "aligned":
+        return RewardOptions("potential", gamma, ALIGNED_PENALTY_PER_ZETA * float(zeta))
+    raise ValueError(f"unknown reward {reward!r}")
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -107,12 +121,14 @@ class Model:
         gamma = ch.sinr_from_powers(self.snr_bs * sig**2, self.snr_jam * jam**2, 1.0, sc.evm)
         return torch.log2(1.0 + gamma)
 
-    # --- the learners' objective: the discounted return of eq-reward from q_0 ---
+    # --- the learners' objective: the discounted return of eq-reward (or the aligned reward) from q_0 ---
     def mission_return(self, q):
         """Surrogate return J = (1/K) Σ_k Σ_{t=1}^{T_w} γ^{t-1} r_{k,t} from q_0, r the paper's eq-reward
-        R̄_U^t + ζ (d_{t-1} - d_t) (``batch.slot_reward`` itself, on the surrogate rate), γ = ``cfg.gamma``."""
-        torch, sc = self.torch, self.sc
-        return discounted_return(self.rates(q), q, sc, self.cfg.gamma, torch).mean()
+        R̄_U^t + ζ (d_{t-1} - d_t) or (``cfg.reward = "aligned"``) the aligned reward (:func:`reward_options`), by
+        ``batch.slot_reward`` itself on the surrogate rate; γ = ``cfg.gamma``."""
+        torch, sc, cfg = self.torch, self.sc, self.cfg
+        options = reward_options(cfg.reward, cfg.gamma, sc.zeta)
+        return discounted_return(self.rates(q), q, sc, cfg.gamma, torch, options).mean()
 
     # --- constraints ---
     def floor_need(self, v):
@@ -146,22 +162,25 @@ class Model:
         return torch.cat(parts)
 
 
-def discounted_return(rate, q, sc: Scenario, gamma: float, xp=np):
-    """Σ_{t=1}^{T_w} γ^{t-1} r_t from q_0 of eq-reward r_t = R_U^t + ζ (d_{t-1} - d_t) (``batch.slot_reward``, the
-    paper's reward): rate (..., T_w) and positions q_1..q_{T_w} (..., T_w, 3) -> (...,); numpy (``xp = np``) or torch
-    (``xp = torch``: differentiable).  d_t = ||q_t - q_F||, d_0 = ||q_0 - q_F||."""
+def discounted_return(rate, q, sc: Scenario, gamma: float, xp=np, options: RewardOptions = PAPER_REWARD):
+    """Σ_{t=1}^{T_w} γ^{t-1} r_t from q_0 of eq-reward r_t = R_U^t + ζ (d_{t-1} - d_t), or of its variant under
+    ``options`` (e.g. :func:`reward_options`; the terminal penalty at t = T_w), by ``batch.slot_reward``: rate
+    (..., T_w) and positions q_1..q_{T_w} (..., T_w, 3) -> (...,); numpy (``xp = np``) or torch (``xp = torch``:
+    differentiable, positions (T_w, 3)).  d_t = ||q_t - q_F||, d_0 = ||q_0 - q_F||."""
     if xp is np:
         d = np.linalg.norm(np.asarray(q, dtype=np.float64) - sc.q_goal, axis=-1)
         d_prev = np.concatenate([np.full(d.shape[:-1] + (1,), float(np.linalg.norm(sc.q_start - sc.q_goal))),
                                  d[..., :-1]], axis=-1)
         weights = gamma ** np.arange(d.shape[-1], dtype=np.float64)
+        last = np.arange(d.shape[-1]) == d.shape[-1] - 1
     else:
         goal = xp.tensor(sc.q_goal, dtype=xp.float64)
         d = xp.linalg.norm(q - goal, dim=-1)
         d0 = xp.linalg.norm(xp.tensor(sc.q_start - sc.q_goal, dtype=xp.float64)).reshape(1)
         d_prev = xp.cat([d0, d[:-1]])
         weights = gamma ** xp.arange(d.shape[-1], dtype=xp.float64)
-    return (slot_reward(rate, d_prev, d, sc.zeta, PAPER_REWARD) * weights).sum(-1)
+        last = xp.arange(d.shape[-1]) == d.shape[-1] - 1
+    return (slot_reward(rate, d_prev, d, sc.zeta, options, last) * weights).sum(-1)
 
 
 def standoffs(sc: Scenario, cfg: Any) -> tuple[tuple[np.ndarray, float], ...]:

@@ -93,7 +93,8 @@ def cached_plan(sc: Scenario, run_dir: Path, cfg=None, log: Log | None = None):
         p = load_plan(path)
         if p.scenario == sc.to_dict() and p.planner == cfg.to_dict():
             return p
-    learned = learned_start(sc, cfg.learned_from, cfg.gamma) if LEARNED_START in cfg.starts else None
+    learned = (learned_start(sc, cfg.learned_from, cfg.gamma, cfg.reward_options(sc.zeta))
+               if LEARNED_START in cfg.starts else None)
     p = plan(sc, cfg, log, learned=learned)
     atomic_write_bytes(path, p.to_bytes())
     return p
@@ -105,18 +106,22 @@ _FLIGHT_KEYS = ("q_start", "q_goal", "v_min", "v_max", "a_max", "pitch_max_deg",
                 "z_min_m", "envelope_rule", "zeta", "start_jitter_m", "test_slots")
 
 
-def learned_flights(sc: Scenario, results: str | Path, gamma: float) -> "pd.DataFrame":
+def learned_flights(sc: Scenario, results: str | Path, gamma: float, options=None) -> "pd.DataFrame":
     """Every committed learned flight (systems ``registry.LEARNED``) of ``results`` (its ``gathered.json``, else
     every run beneath it) at the mission's T and the nominal jammer: one row per (run, seed, episode) with its
-    return of eq-reward from q_0 (``planner_solver.discounted_return``, γ = ``gamma``) and, in ``positions``, its
-    q_1..q_{T_w} (T_w, 3).  Runs whose scenario differs from ``sc`` in :data:`_FLIGHT_KEYS` are left out."""
+    return from q_0 of eq-reward, or of the reward ``options`` (``batch.RewardOptions``, e.g. the planner's
+    ``PlannerConfig.reward_options``; None: eq-reward), by ``planner_solver.discounted_return`` at γ = ``gamma``,
+    and, in ``positions``, its q_1..q_{T_w} (T_w, 3).  Runs whose scenario differs from ``sc`` in
+    :data:`_FLIGHT_KEYS` are left out."""
     import pandas as pd
 
     from risjam.scenario import scenario_from_record
+    from risjam.sim.batch import PAPER_REWARD
     from risjam.storage.gather import gather, indexed_runs, tables
     from risjam.systems.planner_solver import discounted_return
     from risjam.systems.registry import LEARNED
 
+    options = PAPER_REWARD if options is None else options
     results = Path(results)
     if not results.is_dir():
         raise RisjamError(f"planner start 'learned': no results directory {results} (--hp learned_from=DIR)")
@@ -136,7 +141,7 @@ def learned_flights(sc: Scenario, results: str | Path, gamma: float) -> "pd.Data
                 continue
             f = f.sort_values("t")
             q = f[["x", "y", "z"]].to_numpy(float)
-            ret = float(discounted_return(f["rate"].to_numpy(float), q, sc, gamma))
+            ret = float(discounted_return(f["rate"].to_numpy(float), q, sc, gamma, options=options))
             rows.append({"run": run.path.name, "algo": algo, "n_elements": int(n), "seed": int(seed),
                          "episode": int(ep), "episode_return": ret, "positions": q})
     return pd.DataFrame(rows, columns=["run", "algo", "n_elements", "seed", "episode", "episode_return", "positions"])
@@ -145,15 +150,16 @@ def learned_flights(sc: Scenario, results: str | Path, gamma: float) -> "pd.Data
 REPLAY_TOL_M = 0.05  # a learned start's replay against its committed positions (learned_start)
 
 
-def learned_start(sc: Scenario, results: str | Path, gamma: float) -> tuple[np.ndarray, dict[str, Any]]:
+def learned_start(sc: Scenario, results: str | Path, gamma: float, options=None) -> tuple[np.ndarray, dict[str, Any]]:
     """The planner's start ``learned``: the committed learned flight of ``results`` with the largest return of
-    eq-reward (:func:`learned_flights`), as its accelerations reconstructed from its positions
-    (``planner.accelerations_from_positions``), and what it is (recorded in the plan).  Checked: their replay
-    through ``mobility.step`` reproduces the positions within :data:`REPLAY_TOL_M` (the CSV's 10 significant digits,
-    ~1e-7 m, pass undamped into the inverted velocities: 4 mm after 300 slots measured; a start needs no more)."""
+    eq-reward, or of the reward ``options`` (the planner's objective; :func:`learned_flights`), at γ = ``gamma``, as
+    its accelerations reconstructed from its positions (``planner.accelerations_from_positions``), and what it is
+    (recorded in the plan).  Checked: their replay through ``mobility.step`` reproduces the positions within
+    :data:`REPLAY_TOL_M` (the CSV's 10 significant digits, ~1e-7 m, pass undamped into the inverted velocities: 4 mm
+    after 300 slots measured; a start needs no more)."""
     from risjam.systems.planner import accelerations_from_positions, replay_mobility
 
-    flights = learned_flights(sc, results, gamma)
+    flights = learned_flights(sc, results, gamma, options)
     if flights.empty:
         raise RisjamError(f"planner start 'learned': no committed learned flight at T = {sc.horizon_s:g} s in "
                           f"{results} (--hp learned_from=DIR, or --hp starts without 'learned')")
