@@ -32,7 +32,8 @@ torch.set_num_threads(1)
 BOUNDED = dict(ris=False, bs_min_distance_m=10.0, jammer_min_distance_m=10.0, evm=0.08, noise_dbm=-109.0)
 #: a 4 s mission of 40 slots that starts 14 m from the BS (inside the reach of its 10 m bound) and ends 23 m away
 SMALL = dict(horizon_s=4.0, delta=0.1, q_start=[-14.0, -2.0, 5.0], q_goal=[6.0, -12.0, 9.0], goal_radius_m=10.0)
-SMALL_CFG = {"draws": "2", "starts": "straight,via-bs", "max_iter": "60", "rounds": "4"}
+#: 6 rounds: with 4, on some CPUs neither start reached the feasibility tolerance (the stand-off broken by 1 mm)
+SMALL_CFG = {"draws": "2", "starts": "straight,via-bs", "max_iter": "60", "rounds": "6"}
 
 
 def fly_independently(sc, accelerations: np.ndarray, keys) -> np.ndarray:
@@ -89,8 +90,10 @@ def test_the_predicted_rate_along_the_plan_is_the_simulators(no_ris_run):
     assert plan.objective == pytest.approx(flown.mean(), rel=1e-9)
     assert plan.objective_dinkelbach == pytest.approx(flown.mean(), rel=1e-9)  # scored through BatchSim, no phases
     # the plan keeps the bound of each direct link as its stand-off, and the bound binds: it goes to 10 m of q_B
+    # (to the solver's feasibility tolerance, which the chosen start met)
+    assert min(s["violation"] for s in plan.starts.values()) <= cfg.feas_tol
     d_bs = np.linalg.norm(plan.positions - sc.q_bs, axis=1)
-    assert d_bs.min() >= 10.0 - 1e-6 and d_bs.min() < 10.5
+    assert d_bs.min() >= 10.0 - cfg.feas_tol and d_bs.min() < 10.5
     # the test protocol: episodes.csv holds BatchSim's rate of this flight on the test keys (TEST_STREAM, e)
     eps = pd.read_csv(run_dir / "test" / "episodes.csv").sort_values("episode")
     test_rates = fly_independently(scenario_for_test(sc, 4.0), plan.accelerations,
