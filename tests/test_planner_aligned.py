@@ -23,36 +23,18 @@ from typer.testing import CliRunner
 from risjam.cli import app
 from risjam.errors import RisjamError
 from risjam.scenario import load_scenario, scenario_for_test
-from risjam.sim import mobility
 from risjam.sim.batch import ALIGNED_PENALTY_PER_ZETA, PAPER_REWARD, BatchSim, RewardOptions, slot_reward
 from risjam.systems import planner as P
 from risjam.systems import untrained as R
 from risjam.systems.planner_solver import discounted_return, reward_options
+from test_planner_return import SMALL_CFG as RETURN_CFG, fly_sim, random_flight, small_scenario  # the small return problem
 
 torch.set_num_threads(1)
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results"
-SMALL = dict(horizon_s=4.0, delta=0.1, q_goal=[-180.0, -90.0, 8.0], q_ris=[-189.0, -93.0, 8.0])
-SMALL_CFG = {"draws": "3", "starts": "straight,via-ris", "max_iter": "40", "rounds": "4", "ris_standoff_m": "0",
-             "objective": "return", "reward": "aligned", "gamma": "0.997"}
+SMALL_CFG = {**RETURN_CFG, "reward": "aligned", "gamma": "0.997"}
 GAMMA = 0.97  # a γ far from 1, so that a missing γ shows
-
-
-def small_scenario(**kw):
-    return load_scenario({**SMALL, **kw})
-
-
-def random_flight(sc, seed=3):
-    """A feasible flight of the mobility model from q_0: applied accelerations, positions (T_w, 3)."""
-    rng = np.random.default_rng(seed)
-    q, v = sc.q_start[None].copy(), sc.v_start[None].copy()
-    acc, pos = [], []
-    for _ in range(sc.n_steps):
-        q, v, a = mobility.step(q, v, rng.uniform(-sc.a_max, sc.a_max, (1, 3)), sc)
-        acc.append(a[0])
-        pos.append(q[0])
-    return np.array(acc), np.array(pos)
 
 
 def naive_aligned(rate, positions, sc, gamma, w):
@@ -115,15 +97,7 @@ def test_aligned_return_equals_the_simulators_aligned_rewards():
     sc = small_scenario()
     opt = reward_options("aligned", GAMMA, sc.zeta)
     acc, _ = random_flight(sc, seed=5)
-    sim = BatchSim(sc, reward=opt)
-    sim.reset([(0, 1), (0, 2)])
-    rewards, rate, where = [], [], []
-    for t in range(sc.n_steps):
-        res = sim.step(np.concatenate([np.zeros((2, sim.action_dim - 3)), np.tile(acc[t] / sc.a_max, (2, 1))], 1))
-        rewards.append(res.reward)
-        rate.append(res.rate)
-        where.append(res.position)
-    rewards, rate, where = np.array(rewards).T, np.array(rate).T, np.transpose(np.array(where), (1, 0, 2))
+    rewards, rate, where = fly_sim(sc, acc, reward=opt)
     by_sim = (rewards * GAMMA ** np.arange(sc.n_steps)).sum(1)
     assert np.allclose(discounted_return(rate, where, sc, GAMMA, options=opt), by_sim, rtol=1e-12, atol=0)
     assert by_sim[0] == pytest.approx(naive_aligned(rate[0], where[0], sc, GAMMA, sc.zeta), rel=1e-12)

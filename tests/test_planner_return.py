@@ -52,6 +52,20 @@ def random_flight(sc, seed=3):
     return np.array(acc), np.array(pos)
 
 
+def fly_sim(sc, acc, reward=None, keys=((0, 1), (0, 2))):
+    """The schedule ``acc`` flown through BatchSim (θ = 0) on ``keys``: rewards, rates (K, T_w), positions (K, T_w, 3)."""
+    sim = BatchSim(sc) if reward is None else BatchSim(sc, reward=reward)
+    sim.reset(list(keys))
+    rewards, rate, where = [], [], []
+    for t in range(sc.n_steps):
+        res = sim.step(np.concatenate([np.zeros((len(keys), sim.action_dim - 3)),
+                                       np.tile(acc[t] / sc.a_max, (len(keys), 1))], 1))
+        rewards.append(res.reward)
+        rate.append(res.rate)
+        where.append(res.position)
+    return np.array(rewards).T, np.array(rate).T, np.transpose(np.array(where), (1, 0, 2))
+
+
 def naive_return(rate, positions, sc, gamma):
     """Σ_t γ^{t-1} (R_t + ζ (d_{t-1} - d_t)), slot by slot in Python floats."""
     total, d_prev = 0.0, math.dist(sc.q_start, sc.q_goal)
@@ -75,16 +89,7 @@ def test_return_objective_equals_a_naive_loop_and_the_simulators_rewards():
     assert model.mission_return(q).item() == pytest.approx(loop, rel=1e-12)
     # the numpy form of the same function, against the simulator's own eq-reward of a flown schedule (θ = 0)
     acc, _ = random_flight(sc, seed=5)
-    keys = [(0, 1), (0, 2)]
-    sim = BatchSim(sc)
-    sim.reset(keys)
-    rewards, rate, where = [], [], []
-    for t in range(sc.n_steps):
-        res = sim.step(np.concatenate([np.zeros((2, sim.action_dim - 3)), np.tile(acc[t] / sc.a_max, (2, 1))], 1))
-        rewards.append(res.reward)
-        rate.append(res.rate)
-        where.append(res.position)
-    rewards, rate, where = np.array(rewards).T, np.array(rate).T, np.transpose(np.array(where), (1, 0, 2))
+    rewards, rate, where = fly_sim(sc, acc)
     by_sim = (rewards * 0.97 ** np.arange(sc.n_steps)).sum(1)
     assert np.allclose(discounted_return(rate, where, sc, 0.97), by_sim, rtol=1e-12)
     assert discounted_return(rate[0], where[0], sc, 0.97) == pytest.approx(naive_return(rate[0], where[0], sc, 0.97),
