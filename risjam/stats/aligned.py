@@ -13,8 +13,9 @@ Tables (schemas ``CLAIMS`` and ``ALIGNED_OPTIMUM``):
   block (``claims.evaluate_claims``: Welch's 95 % t CI on per-seed means); and per aligned system, the aligned learner
   against the paper's learner of the same system (group ``aligned-vs-paper``, Better / Worse / Inconclusive).
 * ``optimum.csv`` (:func:`optimum_table`): per aligned system at T, its rate over seeds (Welch CI) as a fraction of
-  the admissible rate-optimal plan of the same N (Baseline 3: the committed N = 20 plan, the N = 0 and N = 40 plans of
-  ``optimal/paper``), and its rate and its return under the aligned reward (``returns.default_specs``'s "aligned" at
+  the rate-optimal plan of the same N on the paper's model (Baseline 3 with its 10 m RIS stand-off: the committed
+  N = 20 plan, the N = 0 and N = 40 plans of ``optimal/paper``; it earns about half its rate within 10 m of the BS,
+  where the path-loss model does not hold, so these fractions are of a plan, not of an admissible optimum), and its rate and its return under the aligned reward (``returns.default_specs``'s "aligned" at
   γ = 0.997, from the test trajectories) as fractions of the return-optimal plan under that reward
   (``gap/baseline3-aligned-return-N20``, where planned).
 
@@ -47,7 +48,7 @@ SUFFIX = "-aligned"
 #: the paper's system -> its aligned twin (the systems that can be trained aligned: the learned ones)
 TWINS = {SYSTEM_NAMES[k]: SYSTEM_NAMES[k].replace(" ", f"{SUFFIX} ", 1)
          for k in ("td3-20", "td3-40", "ddpg-20", "ddpg-40", "baseline1", "baseline2")}
-#: the admissible rate-optimal plan per N (run directories relative to the results directory)
+#: the rate-optimal plan per N on the paper's model (10 m RIS stand-off; it earns half its rate within 10 m of the BS) (run directories relative to the results directory)
 RATE_PLANS = {0: "optimal/paper/baseline3-N0", 20: "runs/baseline3-N20", 40: "optimal/paper/baseline3-N40"}
 #: the return-optimal plan under the aligned reward per N (``--hp objective=return --hp reward=aligned``)
 RETURN_PLANS = {20: "gap/baseline3-aligned-return-N20"}
@@ -217,7 +218,7 @@ def aligned_markdown(results: str | Path) -> str:
                     [row(r, False) for r in vs.itertuples(index=False)])
             + "\n\nAgainst the optimum (aligned/optimum.csv): rate over seeds [Welch 95 % CI]; reached: mean share of "
               "test episodes ending within the goal radius, and the seeds with at least half; of plan: the rate as "
-              "a fraction of the admissible rate-optimal plan of the same N; of return plan: rate and aligned "
+              "a fraction of the rate-optimal plan of the same N (paper model, 10 m RIS stand-off); of return plan: rate and aligned "
               "return (γ = 0.997) as fractions of the return-optimal plan under the aligned reward (– where not "
               "planned).\n\n"
             + table(["system", "T (s)", "seeds", "rate", "reached", "seeds reaching", "plan rate", "of plan",

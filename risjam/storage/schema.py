@@ -592,7 +592,7 @@ ALIGNED_OPTIMUM = Table(
         "rate_hi": "float64",
         "reached": "float64",  # mean share of test episodes ending within the goal radius
         "seeds_reaching": "int64",  # seeds with reached >= 0.5
-        "rate_plan": "string",  # the admissible rate-optimal plan of the same N (run directory; "" if none)
+        "rate_plan": "string",  # the rate-optimal plan of the same N, paper model (run directory; "" if none)
         "rate_plan_rate": "float64",
         "of_rate_plan": "float64",  # rate / rate_plan_rate, and its CI (the plan is a constant)
         "of_rate_plan_lo": "float64",
@@ -605,7 +605,7 @@ ALIGNED_OPTIMUM = Table(
         "return_of_return_plan": "float64",  # learner_return / return_plan_return
     },
     ("algo", "n_elements", "duration_s"),
-    "Per rate-aligned system and T: its rate as a fraction of the admissible rate-optimal plan, and its rate and "
+    "Per rate-aligned system and T: its rate as a fraction of the rate-optimal plan, and its rate and "
     "aligned return as fractions of the return-optimal plan under the aligned reward.",
     optional=("rate_plan_rate", "of_rate_plan", "of_rate_plan_lo", "of_rate_plan_hi", "return_plan_rate",
               "return_plan_return", "rate_of_return_plan", "return_of_return_plan", "rate_lo", "rate_hi"),
