@@ -122,3 +122,8 @@ def test_committed_tables_are_recomputed_from_the_runs():
         plan = plan[np.isclose(plan.jammer_x, jam[0]) & np.isclose(plan.jammer_y, jam[1])
                     & np.isclose(plan.duration_s, r.duration_s)]
         assert r.of_rate_plan == pytest.approx(x.mean() / plan.mean_rate.mean(), rel=1e-9)
+        if isinstance(r.return_plan, str) and r.return_plan:
+            ret = pd.read_csv(next((RESULTS / r.return_plan / "test").glob("episodes.csv*")))
+            ret = ret[np.isclose(ret.jammer_x, jam[0]) & np.isclose(ret.jammer_y, jam[1])
+                      & np.isclose(ret.duration_s, r.duration_s)]
+            assert r.rate_of_return_plan == pytest.approx(x.mean() / ret.mean_rate.mean(), rel=1e-9)

@@ -17,7 +17,7 @@ Tables (schemas ``CLAIMS`` and ``ALIGNED_OPTIMUM``):
   N = 20 plan, the N = 0 and N = 40 plans of ``optimal/paper``; it earns about half its rate within 10 m of the BS,
   where the path-loss model does not hold, so these fractions are of a plan, not of an admissible optimum), and its rate and its return under the aligned reward (``returns.default_specs``'s "aligned" at
   γ = 0.997, from the test trajectories) as fractions of the return-optimal plan under that reward
-  (``gap/baseline3-aligned-return-N20``, where planned).
+  (``gap/baseline3-aligned-return-N{0,20,40}``, where planned).
 
 ``python -m risjam.stats.aligned [RESULTS]`` writes both to ``RESULTS/aligned/``.
 """
@@ -51,7 +51,7 @@ TWINS = {SYSTEM_NAMES[k]: SYSTEM_NAMES[k].replace(" ", f"{SUFFIX} ", 1)
 #: the rate-optimal plan per N on the paper's model (10 m RIS stand-off; it earns half its rate within 10 m of the BS) (run directories relative to the results directory)
 RATE_PLANS = {0: "optimal/paper/baseline3-N0", 20: "runs/baseline3-N20", 40: "optimal/paper/baseline3-N40"}
 #: the return-optimal plan under the aligned reward per N (``--hp objective=return --hp reward=aligned``)
-RETURN_PLANS = {20: "gap/baseline3-aligned-return-N20"}
+RETURN_PLANS = {n: f"gap/baseline3-aligned-return-N{n}" for n in (0, 20, 40)}
 VS_PAPER = (("mean_rate", "30", +1), ("mean_rate", "mean", +1), ("final_distance", "30", -1),
             ("final_distance", "40", -1), ("reached", "30", +1), ("reached", "40", +1))
 
@@ -203,7 +203,8 @@ def aligned_markdown(results: str | Path) -> str:
     num = lambda x, k=3: "–" if not np.isfinite(x) else f"{x:.{k}f}"  # noqa: E731
     opt_rows = [[f"{r.algo} N={r.n_elements}", f"{r.duration_s:g}", r.seeds, ci(r.rate, r.rate_lo, r.rate_hi),
                  f"{r.reached:.2f}", f"{r.seeds_reaching}/{r.seeds}", num(r.rate_plan_rate),
-                 ci(r.of_rate_plan, r.of_rate_plan_lo, r.of_rate_plan_hi), num(r.rate_of_return_plan),
+                 ci(r.of_rate_plan, r.of_rate_plan_lo, r.of_rate_plan_hi), num(r.return_plan_rate),
+                 num(r.rate_of_return_plan),
                  num(r.return_of_return_plan)] for r in opt.itertuples(index=False)]
     return ("\n### With a rate-aligned learner (aligned/, the paper schedule)\n\n"
             "The paper's claims judged again on systems trained with the reward ablation's γ = 0.997 point "
@@ -222,7 +223,7 @@ def aligned_markdown(results: str | Path) -> str:
               "return (γ = 0.997) as fractions of the return-optimal plan under the aligned reward (– where not "
               "planned).\n\n"
             + table(["system", "T (s)", "seeds", "rate", "reached", "seeds reaching", "plan rate", "of plan",
-                     "rate of return plan", "return of return plan"], opt_rows) + "\n")
+                     "return plan rate", "rate of return plan", "return of return plan"], opt_rows) + "\n")
 
 
 def write(results: str | Path, n_boot: int = N_BOOT) -> list[Path]:
