@@ -108,6 +108,15 @@ def test_committed_tables_are_recomputed_from_the_runs():
     assert list(again.verdict) == list(claims.verdict)
     np.testing.assert_allclose(again[["diff", "ci_lo", "ci_hi"]].to_numpy(float),
                                claims[["diff", "ci_lo", "ci_hi"]].to_numpy(float), rtol=1e-6, atol=1e-9)
+    seeds = pd.read_csv(RESULTS / "aligned" / "seeds.csv")
+    for (system, seed, T), r in seeds.set_index(["point", "seed", "duration_s"]).iterrows():
+        algo, n = system.split(" N=")
+        ep = pd.read_csv(next((RESULTS / "aligned" / f"{algo}-N{n}" / "test").glob("episodes.csv*")))
+        sc = json.loads((RESULTS / "aligned" / f"{algo}-N{n}" / "config.json").read_text())["scenario"]
+        ep = ep[np.isclose(ep.jammer_x, sc["q_jammer"][0]) & np.isclose(ep.jammer_y, sc["q_jammer"][1])
+                & (ep.seed == seed) & np.isclose(ep.duration_s, T)]
+        assert r.rate == pytest.approx(ep.mean_rate.mean(), rel=1e-9)
+        assert r.reached == pytest.approx((ep.final_distance <= sc["goal_radius_m"]).mean())
     optimum = pd.read_csv(RESULTS / "aligned" / "optimum.csv")
     for r in optimum.itertuples(index=False):
         run = RESULTS / "aligned" / f"{r.algo}-N{r.n_elements}"

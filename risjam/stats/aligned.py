@@ -6,12 +6,13 @@ with the best point of the reward ablation (``sensitivity/aligned``, :mod:`risja
 ``<system>-aligned``: the learner options of :data:`ALIGNED_HP` (potential shaping, the clock, the terminal penalty
 on d_{T_w}, reward scaling, γ = 0.997), everything else as the paper's systems.
 
-Tables (schemas ``CLAIMS`` and ``ALIGNED_OPTIMUM``):
+Tables (schemas ``CLAIMS``, ``ABLATION`` and ``ALIGNED_OPTIMUM``):
 
 * ``claims.csv``: every claim of Sec. V whose systems were trained aligned (:func:`aligned_claims`: the paper's
   claims with each system replaced by its aligned twin, group ``aligned``), decided by the same rule as the paper's
   block (``claims.evaluate_claims``: Welch's 95 % t CI on per-seed means); and per aligned system, the aligned learner
   against the paper's learner of the same system (group ``aligned-vs-paper``, Better / Worse / Inconclusive).
+* ``seeds.csv`` (:func:`seeds_table`, schema ``ABLATION``): per system, seed and T, as the ablation's points.
 * ``optimum.csv`` (:func:`optimum_table`): per aligned system at T, its rate over seeds (Welch CI) as a fraction of
   the rate-optimal plan of the same N on the paper's model (Baseline 3 with its 10 m RIS stand-off: the committed
   N = 20 plan, the N = 0 and N = 40 plans of ``optimal/paper``; it earns about half its rate within 10 m of the BS,
@@ -19,7 +20,7 @@ Tables (schemas ``CLAIMS`` and ``ALIGNED_OPTIMUM``):
   γ = 0.997, from the test trajectories) as fractions of the return-optimal plan under that reward
   (``gap/baseline3-aligned-return-N{0,20,40}``, where planned).
 
-``python -m risjam.stats.aligned [RESULTS]`` writes both to ``RESULTS/aligned/``.
+``python -m risjam.stats.aligned [RESULTS]`` writes the three to ``RESULTS/aligned/``.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ TWINS = {SYSTEM_NAMES[k]: SYSTEM_NAMES[k].replace(" ", f"{SUFFIX} ", 1)
 RATE_PLANS = {0: "optimal/paper/baseline3-N0", 20: "runs/baseline3-N20", 40: "optimal/paper/baseline3-N40"}
 #: the return-optimal plan under the aligned reward per N (``--hp objective=return --hp reward=aligned``)
 RETURN_PLANS = {n: f"gap/baseline3-aligned-return-N{n}" for n in (0, 20, 40)}
+SEED_DURATIONS = (30.0, 40.0)  # the per-seed rows the REPORT shows
 VS_PAPER = (("mean_rate", "30", +1), ("mean_rate", "mean", +1), ("final_distance", "30", -1),
             ("final_distance", "40", -1), ("reached", "30", +1), ("reached", "40", +1))
 
@@ -223,18 +225,63 @@ def aligned_markdown(results: str | Path) -> str:
               "return (γ = 0.997) as fractions of the return-optimal plan under the aligned reward (– where not "
               "planned).\n\n"
             + table(["system", "T (s)", "seeds", "rate", "reached", "seeds reaching", "plan rate", "of plan",
-                     "return plan rate", "rate of return plan", "return of return plan"], opt_rows) + "\n")
+                     "return plan rate", "rate of return plan", "return of return plan"], opt_rows) + "\n"
+            + _seeds_markdown(base))
+
+
+def _seeds_markdown(base: Path) -> str:
+    """Per seed (``aligned/seeds.csv``), with the dead share and the bound held from ``aligned/collapse_diagnosis.csv``
+    (``risjam results diagnose-collapse results/aligned``) where it was run."""
+    from risjam.stats.markdown import table
+    from risjam.storage.schema import ABLATION, COLLAPSE_DIAGNOSIS, has_table, read_table
+
+    if not has_table(base / "seeds.csv"):
+        return ""
+    per = read_table(base / "seeds.csv", ABLATION)
+    diag = read_table(base / "collapse_diagnosis.csv", COLLAPSE_DIAGNOSIS) \
+        if has_table(base / "collapse_diagnosis.csv") else None
+
+    def why(system: str, seed: int) -> list[str]:
+        if diag is None:
+            return ["–", "–"]
+        algo, n = system.split(" N=")
+        d = diag[(diag.run == f"{algo}-N{n}") & (diag.seed == seed)]
+        return ["–", "–"] if d.empty else [f"{d.dead_share.iloc[0]:.2f}", d.lock.iloc[0]]
+    rows = [[r.point, r.seed, f"{r.duration_s:g}", f"{r.rate:.3f}", f"{r.reached:.2f}", f"{r.median_distance_m:.1f}",
+             f"{r.closest_bs_m:.1f}", f"{r.closest_ris_m:.1f}", f"{r.frozen_share:.2f}",
+             f"{r.accel_saturation_last100:.2f}", *why(r.point, r.seed)]
+            for r in per[per.duration_s.isin(SEED_DURATIONS)].itertuples(index=False)]
+    return ("\nPer seed (aligned/seeds.csv; accel. saturation over the last 100 training episodes; dead share and bound "
+            "held: the final actor on the training mission, aligned/collapse_diagnosis.csv):\n\n"
+            + table(["system", "seed", "T (s)", "rate", "reached", "median distance", "closest BS", "closest RIS",
+                     "frozen share", "accel. saturation", "dead share", "bound held"], rows) + "\n")
+
+
+def seeds_table(results: str | Path) -> pd.DataFrame:
+    """Per aligned system, seed and T: the ablation's per-seed columns (``ablation.point_rows``, schema
+    ``ABLATION``; ``point`` is the system): rate, goal reach, distances, closest approaches, collapse statistics."""
+    from risjam.stats.ablation import point_rows
+    from risjam.storage.schema import ABLATION
+
+    rows = []
+    for run in aligned_runs(results):
+        config = run.config
+        rows += point_rows(f"{config.get('label', config['algo'])} N={config['n_elements']}", run.path)
+    return validate(pd.DataFrame(rows, columns=list(ABLATION.columns)), ABLATION, where="aligned seeds")
 
 
 def write(results: str | Path, n_boot: int = N_BOOT) -> list[Path]:
-    """``results/aligned/claims.csv`` and ``results/aligned/optimum.csv``."""
+    """``results/aligned/claims.csv``, ``optimum.csv`` and ``seeds.csv``."""
+    from risjam.storage.schema import ABLATION
+
     results = Path(results)
     claims, skipped = claims_table(results, n_boot)
     for c, why in skipped:
         print(f"aligned: skipped {c.claim_id}: {why}", file=sys.stderr)
     out = results / ALIGNED_DIR
-    return [write_table(claims, out / "claims.csv", CLAIMS), write_table(optimum_table(results), out / "optimum.csv",
-                                                                          ALIGNED_OPTIMUM)]
+    return [write_table(claims, out / "claims.csv", CLAIMS),
+            write_table(optimum_table(results), out / "optimum.csv", ALIGNED_OPTIMUM),
+            write_table(seeds_table(results), out / "seeds.csv", ABLATION)]
 
 
 def _main(argv: Sequence[str] | None = None) -> None:
