@@ -124,6 +124,8 @@ def _plan(results: Path, rel: str | None, duration_s: float) -> tuple[float, flo
     tabs = tables(runs, names=("test_episodes", "test_steps"))
     eps = tabs["test_episodes"]
     eps = eps[eps.nominal & np.isclose(eps.duration_s, duration_s)]
+    if eps.empty:  # not planned at this T
+        return np.nan, np.nan, ""
     ret = _aligned_returns(tabs["test_steps"], runs[0].config, duration_s)
     return float(eps.mean_rate.mean()), float(ret.episode_return.mean()), rel
 
