@@ -136,3 +136,4 @@ def test_committed_tables_are_recomputed_from_the_runs():
             ret = ret[np.isclose(ret.jammer_x, jam[0]) & np.isclose(ret.jammer_y, jam[1])
                       & np.isclose(ret.duration_s, r.duration_s)]
             assert r.rate_of_return_plan == pytest.approx(x.mean() / ret.mean_rate.mean(), rel=1e-9)
+            assert r.reward_gap == pytest.approx(ret.mean_rate.mean() / plan.mean_rate.mean(), rel=1e-9)

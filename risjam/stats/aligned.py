@@ -171,6 +171,7 @@ def optimum_table(results: str | Path, durations: Sequence[float] = (30.0, 40.0)
                          "of_rate_plan": float(rate.mean()) / rate_plan,
                          "of_rate_plan_lo": lo / rate_plan, "of_rate_plan_hi": hi / rate_plan,
                          "return_plan": ret_dir, "return_plan_rate": ret_plan_rate,
+                         "reward_gap": ret_plan_rate / rate_plan,
                          "return_plan_return": ret_plan_return, "learner_return": float(ret.mean()),
                          "rate_of_return_plan": float(rate.mean()) / ret_plan_rate,
                          "return_of_return_plan": float(ret.mean()) / ret_plan_return})
@@ -201,13 +202,15 @@ def aligned_markdown(results: str | Path) -> str:
             key = r.claim_id.removeprefix("aligned-")
             out.append(paper.verdict[key] if paper is not None and key in paper.index else "–")
         return out
+    d0, zeta = run_distance0(aligned_runs(results)[0].config)
+    zeta_d0 = zeta * d0
     same = claims[claims.group == "aligned"]
     vs = claims[claims.group == "aligned-vs-paper"]
     ci = lambda m, lo, hi: f"{m:.3f} [{lo:.3f}, {hi:.3f}]" if np.isfinite(lo) else f"{m:.3f}"  # noqa: E731
     num = lambda x, k=3: "–" if not np.isfinite(x) else f"{x:.{k}f}"  # noqa: E731
     opt_rows = [[f"{r.algo} N={r.n_elements}", f"{r.duration_s:g}", r.seeds, ci(r.rate, r.rate_lo, r.rate_hi),
                  f"{r.reached:.2f}", f"{r.seeds_reaching}/{r.seeds}", num(r.rate_plan_rate),
-                 ci(r.of_rate_plan, r.of_rate_plan_lo, r.of_rate_plan_hi), num(r.return_plan_rate),
+                 ci(r.of_rate_plan, r.of_rate_plan_lo, r.of_rate_plan_hi), num(r.return_plan_rate), num(r.reward_gap),
                  num(r.rate_of_return_plan),
                  num(r.return_of_return_plan)] for r in opt.itertuples(index=False)]
     return ("\n### With a rate-aligned learner (aligned/, the paper schedule)\n\n"
@@ -223,11 +226,13 @@ def aligned_markdown(results: str | Path) -> str:
                     [row(r, False) for r in vs.itertuples(index=False)])
             + "\n\nAgainst the optimum (aligned/optimum.csv): rate over seeds [Welch 95 % CI]; reached: mean share of "
               "test episodes ending within the goal radius, and the seeds with at least half; of plan: the rate as "
-              "a fraction of the rate-optimal plan of the same N (paper model, 10 m RIS stand-off); of return plan: rate and aligned "
-              "return (γ = 0.997) as fractions of the return-optimal plan under the aligned reward (– where not "
-              "planned).\n\n"
+              "a fraction of the rate-optimal plan of the same N (paper model, 10 m RIS stand-off); reward gap: the "
+              "return-optimal plan's rate over the rate-optimal plan's (what the aligned reward asks for); of return "
+              "plan: rate and aligned return (γ = 0.997) as fractions of the return-optimal plan under the aligned "
+              f"reward (– where not planned). The aligned return holds the constant ζ d_0 ({zeta_d0:.0f} here), so its "
+              "fractions are near 1 for any flight that arrives; the rate fractions are the telling ones.\n\n"
             + table(["system", "T (s)", "seeds", "rate", "reached", "seeds reaching", "plan rate", "of plan",
-                     "return plan rate", "rate of return plan", "return of return plan"], opt_rows) + "\n"
+                     "return plan rate", "reward gap", "rate of return plan", "return of return plan"], opt_rows) + "\n"
             + _seeds_markdown(base))
 
 

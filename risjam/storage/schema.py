@@ -599,6 +599,7 @@ ALIGNED_OPTIMUM = Table(
         "of_rate_plan_hi": "float64",
         "return_plan": "string",  # the return-optimal plan under the aligned reward ("" if not planned)
         "return_plan_rate": "float64",
+        "reward_gap": "float64",  # return_plan_rate / rate_plan_rate: how much of the rate the aligned reward asks for
         "return_plan_return": "float64",  # its aligned return (gamma 0.997) from q_0, trajectory episodes
         "learner_return": "float64",  # mean over seeds of the learner's aligned return
         "rate_of_return_plan": "float64",  # rate / return_plan_rate
@@ -608,7 +609,7 @@ ALIGNED_OPTIMUM = Table(
     "Per rate-aligned system and T: its rate as a fraction of the rate-optimal plan, and its rate and "
     "aligned return as fractions of the return-optimal plan under the aligned reward.",
     optional=("rate_plan_rate", "of_rate_plan", "of_rate_plan_lo", "of_rate_plan_hi", "return_plan_rate",
-              "return_plan_return", "rate_of_return_plan", "return_of_return_plan", "rate_lo", "rate_hi"),
+              "reward_gap", "return_plan_return", "rate_of_return_plan", "return_of_return_plan", "rate_lo", "rate_hi"),
 )
 
 GOAL_REACH = Table(
