@@ -89,3 +89,15 @@ def test_summary_verdicts_on_constructed_points():
     assert summary.verdict.to_dict() == {"paper": "reference", "up": "higher", "down": "lower",
                                          "same": "inconclusive"}
     assert summary.vs_paper["up"] == pytest.approx(0.5) and summary.seeds_reaching["up"] == 3
+
+
+def test_only_the_ablated_scenario_keys_may_differ():
+    """The envelope pair may differ in envelope_rule and nothing else of the scenario."""
+    config = json.loads((POINTS[0][1] / "config.json").read_text())
+    project = json.loads(json.dumps(config))
+    project["scenario"]["envelope_rule"] = "project"
+    assert ablation._comparable(project) != ablation._comparable(config)
+    assert ablation._comparable(project, ("envelope_rule",)) == ablation._comparable(config, ("envelope_rule",))
+    other = json.loads(json.dumps(project))
+    other["scenario"]["zeta"] = 2 * float(config["scenario"]["zeta"])
+    assert ablation._comparable(other, ("envelope_rule",)) != ablation._comparable(config, ("envelope_rule",))

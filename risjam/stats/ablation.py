@@ -34,12 +34,13 @@ from risjam.systems.td3 import LEARNER_OPTIONS
 LAST_EPISODES = 100  # training episodes the saturation is averaged over
 
 
-def _comparable(config: dict) -> tuple[str, str]:
-    """The resolved scenario (keys a record predates take their legacy values) and the hyperparameters other than
-    the learner options and γ (the ablation varies it with the potential), as canonical JSON."""
+def _comparable(config: dict, ablated_keys: Sequence[str] = ()) -> tuple[str, str]:
+    """The resolved scenario (keys a record predates take their legacy values) without ``ablated_keys`` and the
+    hyperparameters other than the learner options and γ (the ablation varies it with the potential), as canonical
+    JSON."""
     from risjam.scenario import scenario_from_record
 
-    sc = scenario_from_record(config["scenario"]).to_dict()
+    sc = {k: v for k, v in scenario_from_record(config["scenario"]).to_dict().items() if k not in ablated_keys}
     hp = {k: v for k, v in config["hyperparameters"].items() if k not in LEARNER_OPTIONS and k != "gamma"}  # ablated
     return json.dumps(sc, sort_keys=True, default=lambda x: np.asarray(x).tolist()), json.dumps(hp, sort_keys=True)
 
@@ -97,14 +98,16 @@ def point_rows(label: str, run: Path) -> list[dict]:
     return rows
 
 
-def ablation_table(points: Sequence[tuple[str, Path]]) -> pd.DataFrame:
-    """The :data:`ABLATION` table of ``points`` (label, run directory); the first is the reference (the paper's)."""
+def ablation_table(points: Sequence[tuple[str, Path]], ablated_keys: Sequence[str] = ()) -> pd.DataFrame:
+    """The :data:`ABLATION` table of ``points`` (label, run directory); the first is the reference (the paper's).
+    The runs may differ in the learner options and γ, and in the scenario keys ``ablated_keys``."""
     if not points:
         raise RisjamError("the ablation needs at least one point")
-    ref = _comparable(read_config(Path(points[0][1])))
+    ref = _comparable(read_config(Path(points[0][1])), ablated_keys)
     for label, run in points[1:]:
-        if _comparable(read_config(Path(run))) != ref:
-            raise RisjamError(f"point {label!r} ({run}) differs from {points[0][0]!r} in more than the learner options")
+        if _comparable(read_config(Path(run)), ablated_keys) != ref:
+            raise RisjamError(f"point {label!r} ({run}) differs from {points[0][0]!r} in more than the learner options"
+                              + (f" and {', '.join(ablated_keys)}" if ablated_keys else ""))
     rows = [r for label, run in points for r in point_rows(label, Path(run))]
     return pd.DataFrame(rows, columns=list(ABLATION.columns))
 
@@ -137,9 +140,10 @@ def ablation_summary(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=list(ABLATION_SUMMARY.columns))
 
 
-def write(points: Sequence[tuple[str, Path]], out_dir: str | Path) -> tuple[Path, Path]:
+def write(points: Sequence[tuple[str, Path]], out_dir: str | Path, ablated_keys: Sequence[str] = ()
+          ) -> tuple[Path, Path]:
     """``out_dir/ablation.csv`` and ``out_dir/ablation_summary.csv`` (atomic)."""
-    df = ablation_table(points)
+    df = ablation_table(points, ablated_keys)
     out = Path(out_dir)
     return (write_table(df, out / "ablation.csv", ABLATION),
             write_table(ablation_summary(df), out / "ablation_summary.csv", ABLATION_SUMMARY))
@@ -159,13 +163,25 @@ COMMITTED_POINTS = (
 )
 
 
-def write_committed(results: str | Path) -> tuple[Path, Path]:
-    """The committed ablation's tables into ``results/sensitivity/aligned/`` from the points whose runs are complete."""
+#: the γ = 0.997 point again under ``envelope_rule = "project"`` (the same seeds and schedule; its scenario differs
+#: in that key only): does the mobility rule end the collapse of the aligned learner?
+ENVELOPE_DIR = "sensitivity/aligned-project"
+ENVELOPE_POINTS = (("… +γ 0.997, scale", COMMITTED_POINTS[-1][1]),
+                   ("… +γ 0.997, project", f"{ENVELOPE_DIR}/td3-aligned-project-N20"))
+
+
+def write_committed(results: str | Path) -> list[Path]:
+    """The committed ablation's tables into ``results/sensitivity/aligned/`` from the points whose runs are complete,
+    and the envelope pair's into ``results/sensitivity/aligned-project/`` when its run is."""
     results = Path(results)
     points = [(label, results / rel) for label, rel in COMMITTED_POINTS if (results / rel / "test" / "DONE").is_file()]
     if not points or points[0][0] != "paper":
         raise RisjamError(f"{results}: the ablation needs the paper point's complete run ({COMMITTED_POINTS[0][1]})")
-    return write(points, results / "sensitivity" / "aligned")
+    out = list(write(points, results / "sensitivity" / "aligned"))
+    pair = [(label, results / rel) for label, rel in ENVELOPE_POINTS]
+    if all((run / "test" / "DONE").is_file() for _, run in pair):
+        out += write(pair, results / ENVELOPE_DIR, ablated_keys=("envelope_rule",))
+    return out
 
 
 if __name__ == "__main__":  # python -m risjam.stats.ablation [results]

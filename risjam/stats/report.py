@@ -328,6 +328,38 @@ def collapse_markdown(df: pd.DataFrame | None, diagnosis: pd.DataFrame | None = 
 
 
 ABLATION_DIR = Path("sensitivity") / "aligned"
+SUMMARY_HEAD = ["point", "T (s)", "seeds", "rate", "vs first", "p", "verdict", "reached", "seeds reaching",
+                "closest BS", "closest RIS", "collapsed"]
+
+
+def _summary_rows(summ: pd.DataFrame) -> list[list[object]]:
+    """The rows of an ``ABLATION_SUMMARY`` table as the REPORT shows them."""
+    ci = lambda m, lo, hi: f"{m:.3f} [{lo:.3f}, {hi:.3f}]" if np.isfinite(lo) else f"{m:.3f}"  # noqa: E731
+    return [[r.point, f"{r.duration_s:g}", r.seeds, ci(r.rate, r.rate_lo, r.rate_hi),
+             "–" if r.verdict == "reference" else f"{r.vs_paper:+.3f} [{r.vs_paper_lo:+.3f}, {r.vs_paper_hi:+.3f}]",
+             "–" if r.verdict == "reference" else f"{r.vs_paper_p:.2f}", r.verdict, f"{r.reached:.2f}",
+             f"{r.seeds_reaching}/{r.seeds}", f"{r.closest_bs_m:.1f}", f"{r.closest_ris_m:.1f}", r.collapsed_seeds]
+            for r in summ.itertuples(index=False)]
+
+
+def envelope_pair_markdown(results: str | Path) -> str:
+    """The aligned γ = 0.997 point under "scale" and under "project" (``sensitivity/aligned-project``; "" when
+    absent): summary and per seed, with the diagnosis of the project run where it was made."""
+    from risjam.stats.ablation import ENVELOPE_DIR
+    from risjam.storage.schema import ABLATION, ABLATION_SUMMARY, has_table, read_table
+
+    base = Path(results) / ENVELOPE_DIR
+    if not (has_table(base / "ablation.csv") and has_table(base / "ablation_summary.csv")):
+        return ""
+    per, summ = read_table(base / "ablation.csv", ABLATION), read_table(base / "ablation_summary.csv", ABLATION_SUMMARY)
+    seeds = [[r.point, r.seed, f"{r.duration_s:g}", f"{r.rate:.3f}", f"{r.reached:.2f}", f"{r.median_distance_m:.1f}",
+              f"{r.frozen_share:.2f}", f"{r.accel_saturation_last100:.2f}"] for r in per.itertuples(index=False)]
+    return ("\n### The aligned learner under each envelope rule (sensitivity/aligned-project, TD3 N=20, 3 seeds × "
+            "1500)\n\nThe reward ablation's γ = 0.997 point (envelope_rule = \"scale\") and the same point trained with "
+            "envelope_rule = \"project\"; vs first: rate − the scale point's, Welch 95 % CI, p and verdict.\n\n"
+            + table(SUMMARY_HEAD, _summary_rows(summ)) + "\n\nPer seed:\n\n"
+            + table(["point", "seed", "T (s)", "rate", "reached", "median distance", "frozen share",
+                     "accel. saturation"], seeds) + "\n")
 
 
 def ablation_markdown(results: str | Path) -> str:
@@ -349,12 +381,7 @@ def ablation_markdown(results: str | Path) -> str:
     def why(point: str, seed: int) -> list[str]:
         d = None if diag is None else diag[(diag.run == run_of.get(point)) & (diag.seed == seed)]
         return ["–", "–"] if d is None or d.empty else [f"{d.dead_share.iloc[0]:.2f}", d.lock.iloc[0]]
-    ci = lambda m, lo, hi: f"{m:.3f} [{lo:.3f}, {hi:.3f}]" if np.isfinite(lo) else f"{m:.3f}"  # noqa: E731
-    rows = [[r.point, f"{r.duration_s:g}", r.seeds, ci(r.rate, r.rate_lo, r.rate_hi),
-             "–" if r.verdict == "reference" else f"{r.vs_paper:+.3f} [{r.vs_paper_lo:+.3f}, {r.vs_paper_hi:+.3f}]",
-             "–" if r.verdict == "reference" else f"{r.vs_paper_p:.2f}", r.verdict, f"{r.reached:.2f}",
-             f"{r.seeds_reaching}/{r.seeds}", f"{r.closest_bs_m:.1f}", f"{r.closest_ris_m:.1f}", r.collapsed_seeds]
-            for r in summ.itertuples(index=False)]
+    rows = _summary_rows(summ)
     seeds = [[r.point, r.seed, f"{r.duration_s:g}", f"{r.rate:.3f}", f"{r.reached:.2f}", f"{r.median_distance_m:.1f}",
               f"{r.closest_bs_m:.1f}", f"{r.closest_ris_m:.1f}", f"{r.frozen_share:.2f}",
               f"{r.saturation_last100:.2f}",
@@ -366,8 +393,7 @@ def ablation_markdown(results: str | Path) -> str:
             "(higher / lower / inconclusive); reached: mean share of test episodes ending within the goal radius, "
             "and the seeds with at least half; closest approaches over the trajectory episodes (m); collapsed: "
             "frozen share ≥ 0.5.\n\n"
-            + table(["point", "T (s)", "seeds", "rate", "vs paper", "p", "verdict", "reached", "seeds reaching",
-                     "closest BS", "closest RIS", "collapsed"], rows)
+            + table(["point", "T (s)", "seeds", "rate", "vs paper", *SUMMARY_HEAD[5:]], rows)
             + "\n\nPer seed (saturation over the last 100 training episodes; dead share and bound held: the final "
               "actor on the training mission, sensitivity/aligned/collapse_diagnosis.csv; job minutes: training and "
               "test of the 3-seed ensemble, where recorded):\n\n"
@@ -428,7 +454,7 @@ def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, ob
             + proximity_markdown(tables.get("ris_proximity"))
             + collapse_markdown(tables.get("collapse"), collapse_diagnosis_of(results))
             + gap_split_markdown(results) + ris_gain_markdown(results) + ablation_markdown(results)
-            + aligned_markdown(results)
+            + envelope_pair_markdown(results) + aligned_markdown(results)
             + reference_markdown(results))
 
 
