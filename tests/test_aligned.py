@@ -137,3 +137,16 @@ def test_committed_tables_are_recomputed_from_the_runs():
                       & np.isclose(ret.duration_s, r.duration_s)]
             assert r.rate_of_return_plan == pytest.approx(x.mean() / ret.mean_rate.mean(), rel=1e-9)
             assert r.reward_gap == pytest.approx(ret.mean_rate.mean() / plan.mean_rate.mean(), rel=1e-9)
+
+
+def test_a_run_trained_without_the_aligned_options_is_refused(tmp_path, monkeypatch):
+    class Run:
+        path = tmp_path / "td3-aligned-N20"
+        test_dir = tmp_path
+        config = {"hyperparameters": {**aligned.ALIGNED_HP, "gamma": 0.99}}
+    (tmp_path / "aligned").mkdir()
+    monkeypatch.setattr(aligned, "gather", lambda sources: [Run()])
+    with pytest.raises(aligned.RisjamError, match="gamma"):
+        aligned.aligned_runs(tmp_path)
+    Run.config = {"hyperparameters": dict(aligned.ALIGNED_HP)}
+    assert aligned.aligned_runs(tmp_path)[0].path == Run.path

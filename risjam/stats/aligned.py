@@ -96,6 +96,11 @@ def aligned_runs(results: str | Path):
     if not runs:
         raise RisjamError(f"{base}: no tested rate-aligned run (train with risjam train --label <system>-aligned, "
                           "then risjam test --run)")
+    for r in runs:  # the block judges the ablation's point and nothing else
+        hp = r.config.get("hyperparameters", {})
+        off = {k: hp.get(k) for k, v in ALIGNED_HP.items() if hp.get(k) != v}
+        if off:
+            raise RisjamError(f"{r.path}: not trained with the aligned options (differs in {off})")
     return runs
 
 
