@@ -728,6 +728,8 @@ def beyond_validity_cmd(
     grid: Annotated[str, typer.Option("--grid-durations", help="Durations T (s) at which all bounds together are "
                                       "also flown, for the claims' systems.")] = "5,10,15,20,25,30,35,40",
     replan: Annotated[bool, typer.Option("--replan/--no-replan", help="Re-plan Baseline 3 under each model.")] = True,
+    presets: Annotated[str, typer.Option("--presets", help="Shipped scenario presets flown as models of their own "
+                                         "(comma-separated; '' for none).")] = "validated",
     results: ResultsOpt = Path("results"),
     run: RunOpt = None,
     out: BeyondOutOpt = None,
@@ -742,8 +744,11 @@ def beyond_validity_cmd(
     for keys in bounds.values():
         load_scenario(**keys)  # one-line error naming the key before any rollout
     durations = _values(grid, "--grid-durations", _positive, "a positive duration") if grid.strip() else []
+    named = _values(presets, "--presets", str, "a preset name") if presets.strip() else []
+    for name in named:
+        load_scenario(path=name)  # one-line error naming an unknown preset
     _beyond("validity", results, run, out, episodes, duration, bounds=bounds, grid_durations=durations,
-            replan=replan)
+            replan=replan, presets=named)
 
 
 @app.command("reference-check")
@@ -799,6 +804,22 @@ def results_compact_cmd(
     done = compact(directory, echo=typer.echo)
     typer.echo(f"compacted {directory}: {len(done.compressed)} compressed, {len(done.removed)} gathered duplicates "
                f"removed, {len(done.kept)} kept, in {time.monotonic() - start:.1f} s")
+
+
+@results_app.command("add-seeds")
+@user_errors
+def results_add_seeds_cmd(
+    directory: Annotated[Path, typer.Argument(help="A results directory with gathered.json (e.g. results).")],
+    runs: Annotated[List[Path], typer.Argument(help="Tested run directories inside it that train more seeds of "
+                                                    "systems it already has (e.g. results/runs/seeds5-9/td3-N20).")],
+) -> None:
+    """Add runs with more seeds of a committed system to DIRECTORY/gathered.json (same config but the seeds, same
+    test settings, disjoint seeds: checked before anything is written); every table gathered from DIRECTORY then
+    has those seeds."""
+    from risjam.storage.gather import add_seeds
+
+    path = add_seeds(directory, runs, echo=typer.echo)
+    typer.echo(f"wrote {path}")
 
 
 @results_app.command("diagnose-collapse")

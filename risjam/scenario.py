@@ -318,6 +318,11 @@ def preset_path(name: str) -> Path:
     return Path(str(resources.files("risjam") / "presets" / f"{name}.toml"))
 
 
+def preset_overrides(name: str) -> dict[str, Any]:
+    """The scenario keys a shipped preset sets (its file's keys, normalised as ``--scenario`` reads them)."""
+    return _read_toml(preset_path(name))
+
+
 def scenario_path(path: str | Path) -> Path:
     """A scenario file given as a path or as the name of a shipped preset: a bare name (no directory, no suffix) that
     is a preset and not an existing file is the preset; anything else is a path (a missing file is an error when

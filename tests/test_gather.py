@@ -352,3 +352,83 @@ def test_git_commit_never_takes_the_index_lock(monkeypatch):
     head = real(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True)
     if head.returncode == 0:  # inside a checkout (CI clones it)
         assert got.removesuffix("-dirty") == head.stdout.strip()
+
+
+# -------------------------------------------------------------------------------------------- more seeds of a system
+def _results_with_index(root: Path) -> Path:
+    """results/ with td3 N=20 seeds 0-1, baseline1 and "wild" N=20 (listed after td3) seed 0 in runs/, all tested,
+    listed in gathered.json."""
+    for run, seeds in ((fake_run(root / "runs", "td3", 20, seeds=(0, 1)), [0, 1]),
+                       (fake_run(root / "runs", "baseline1", 0), [0]), (fake_run(root / "runs", "wild", 20), [0])):
+        config = json.loads((run / "config.json").read_text())
+        config["profile"]["seeds"] = seeds
+        (run / "config.json").write_text(json.dumps(config))
+        (run / "test" / "DONE").write_text("")
+    G.write_index(root, G.gather([root / "runs"]))
+    return root
+
+
+def _more(root: Path, seeds, sub: str = "more", **kw) -> Path:
+    run = fake_run(root / "runs" / sub, "td3", 20, seeds=seeds, **kw)
+    config = json.loads((run / "config.json").read_text())
+    config["profile"]["seeds"] = list(seeds)
+    config["git_commit"] = "another"  # provenance may differ
+    (run / "config.json").write_text(json.dumps(config))
+    if (run / "test").is_dir():
+        (run / "test" / "DONE").write_text("")
+    return run
+
+
+def test_add_seeds_extends_a_system_and_every_gathered_table_has_them(tmp_path):
+    """The reference: the two runs' own tables, concatenated by hand.  Bugs caught: the new run appended at the end
+    (after another system), its seeds missing from the gathered tables."""
+    root = _results_with_index(tmp_path)
+    more = _more(root, (2, 3))
+    G.add_seeds(root, [more])
+    runs = G.indexed_runs(root)
+    names = [r.path.relative_to(root).as_posix() for r in runs]
+    assert names.index("runs/more/td3-N20") == names.index("runs/td3-N20") + 1
+    eps = G.gathered_table(root, "test_episodes")
+    td3 = eps[eps.algo == "td3"].sort_values(["seed", "duration_s", "episode"]).reset_index(drop=True)
+    own = pd.concat([read_table(root / "runs" / "td3-N20" / "test" / "episodes.csv", TEST_EPISODES),
+                     read_table(more / "test" / "episodes.csv", TEST_EPISODES)])
+    own = own.sort_values(["seed", "duration_s", "episode"]).reset_index(drop=True)
+    pd.testing.assert_frame_equal(td3[own.columns], own, check_dtype=False)
+    assert sorted(G.gathered_table(root, "train").query("algo == 'td3'").seed.unique()) == [0, 1, 2, 3]
+
+
+@pytest.mark.parametrize("case, needle", [
+    ("overlap", "seeds [1] are already in"),
+    ("other-hp", "differs from td3-N20 in"),
+    ("untested", "no complete test"),
+    ("outside", "not inside"),
+    ("listed", "already in"),
+    ("other-test", "other protocol settings"),
+])
+def test_add_seeds_refuses_what_is_not_more_seeds_and_leaves_the_index_as_it_was(tmp_path, case, needle):
+    root = _results_with_index(tmp_path / "results")
+    before = (root / G.INDEX).read_bytes()
+    if case == "overlap":
+        run = _more(root, (1, 2))
+    elif case == "other-hp":
+        run = _more(root, (2, 3))
+        config = json.loads((run / "config.json").read_text())
+        config["scenario"]["zeta"] = 0.5
+        (run / "config.json").write_text(json.dumps(config))
+    elif case == "untested":
+        run = _more(root, (2, 3), test=None)
+    elif case == "outside":
+        run = _more(tmp_path / "elsewhere", (2, 3))
+    elif case == "listed":
+        run = root / "runs" / "td3-N20"
+    else:
+        run = _more(root, (2, 3), durations=(30.0,))
+    result = invoke("results", "add-seeds", str(root), str(run))
+    one_line_error(result, needle)
+    assert (root / G.INDEX).read_bytes() == before
+    # and two new runs that overlap each other are refused together
+    if case == "overlap":
+        a, b = _more(root, (4, 5), sub="a"), _more(root, (5, 6), sub="b")
+        with pytest.raises(RisjamError, match=r"seeds \[5\]"):
+            G.add_seeds(root, [a, b])
+        assert (root / G.INDEX).read_bytes() == before

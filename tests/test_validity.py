@@ -70,8 +70,8 @@ def _key(df: pd.DataFrame) -> pd.DataFrame:
 def test_a_bound_that_does_not_bind_gives_the_test_protocol_bit_for_bit(tiny, tmp_path):
     root, te = tiny
     inert = {"distance": {"ris_min_distance_m": 0.0}, "noise": {"noise_dbm": -169.0}}  # the paper's values
-    df = read_table(pv.run_validity(root, tmp_path, inert, episodes=EPISODES, duration_s=T, grid_durations=(2.0,)),
-                    BEYOND_VALIDITY)
+    df = read_table(pv.run_validity(root, tmp_path, inert, episodes=EPISODES, duration_s=T, grid_durations=(2.0,),
+                                    presets=()), BEYOND_VALIDITY)
     assert set(df.model) == {"distance", "noise", "all"}
     paper = te[te.nominal]
     for (model, plan), g in df.groupby(["model", "plan"]):
@@ -122,7 +122,7 @@ def test_the_committed_plan_cache_is_never_written_and_replans_are_reused(tiny, 
     committed = root / "runs" / "baseline3-N4"
     before = _digests(committed)
     bounds = {"evm": {"evm": 0.3}}
-    pv.run_validity(root, tmp_path, bounds, episodes=2, duration_s=T, grid_durations=())
+    pv.run_validity(root, tmp_path, bounds, episodes=2, duration_s=T, grid_durations=(), presets=())
     assert _digests(committed) == before
     replans = sorted(p.name for p in (tmp_path / pv.REPLAN_DIR).iterdir())
     assert replans == ["baseline3-N4-all", "baseline3-N4-evm"]
@@ -135,9 +135,10 @@ def test_the_committed_plan_cache_is_never_written_and_replans_are_reused(tiny, 
         raise AssertionError("re-planned although the plan is cached")
 
     monkeypatch.setattr(planner, "plan", no_planning)
-    pv.run_validity(root, tmp_path, bounds, episodes=2, duration_s=T, grid_durations=())  # the same out: cached
+    pv.run_validity(root, tmp_path, bounds, episodes=2, duration_s=T, grid_durations=(),
+                    presets=())  # the same out: cached
     with pytest.raises(AssertionError, match="re-planned"):  # and the patch does bite where nothing is cached
-        pv.run_validity(root, tmp_path / "other", bounds, episodes=2, duration_s=T, grid_durations=())
+        pv.run_validity(root, tmp_path / "other", bounds, episodes=2, duration_s=T, grid_durations=(), presets=())
 
 
 def test_all_bounds_fly_the_grid_for_the_claims_systems_only(tiny, tmp_path):
@@ -264,3 +265,62 @@ def test_the_cli_defaults_are_the_experiments_bounds():
     assert params["evm"].default == pv.BOUNDS["evm"]["evm"]
     assert params["noise_dbm"].default == pv.BOUNDS["noise"]["noise_dbm"]
     assert [float(t) for t in params["grid"].default.split(",")] == list(pv.GRID_DURATIONS)
+    assert params["presets"].default.split(",") == list(pv.PRESET_MODELS)
+
+
+def test_a_preset_model_has_the_preset_files_keys_and_stays_out_of_all():
+    """The validated model is the preset file's keys, read from the file; "all" is still the union of the bounds.
+    Bugs caught: the preset folded into "all", a preset named like a bound, an empty preset accepted."""
+    import tomllib
+
+    from risjam.scenario import preset_path
+
+    named = pv.models(pv.BOUNDS, ("validated",))
+    assert named["validated"] == tomllib.loads(preset_path("validated").read_text())
+    assert named[pv.ALL] == pv.models(pv.BOUNDS)[pv.ALL] == {k: v for b in pv.BOUNDS.values() for k, v in b.items()}
+    assert list(named) == [*pv.BOUNDS, pv.ALL, "validated"]
+    with pytest.raises(RisjamError, match="name of a bound"):
+        pv.models({"validated": {"evm": 0.1}}, ("validated",))
+    with pytest.raises(RisjamError, match="sets no scenario key"):
+        pv.models(pv.BOUNDS, ("paper",))
+
+
+def test_the_validated_model_flies_what_the_test_protocol_flies_under_the_preset(tmp_path):
+    """A fixed flight (the co-phased straight reference) re-tested under the validated model gives, episode for
+    episode, what the test protocol gives for the same reference made under ``--scenario validated``. The flight
+    starts within 10 m of the BS, the jammer and the RIS, so that every link bound binds, and EVM and noise do: each
+    key reverted to the paper's value alone changes the protocol's rates. A straight flight from 5 m to 5 m never
+    meets the floor, so for z_min_m the test checks that the scenario validity flies is the preset's, key for key.
+    The reference: the protocol on a run whose own scenario is the preset. Bugs caught: a preset key dropped on the
+    way to the simulator, the paper's model flown under the preset's name."""
+    import tomllib
+
+    from risjam.protocol.evaluate import evaluate
+    from risjam.scenario import preset_path
+    from risjam.storage.schema import TEST_STEPS
+    from risjam.systems.untrained import reference_run
+
+    shape = dict(n_x=2, n_y=2, horizon_s=2.0, q_start=[6.0, 0.0, 5.0], q_goal=[30.0, 0.0, 5.0],
+                 q_jammer=[6.0, -6.0, 0.0], q_ris=[6.0, 6.0, 8.0])
+    paper_default = load_scenario().to_dict()
+
+    def protocol(root: Path, **keys):
+        reference_run("straight-cophase", load_scenario(**{**shape, **keys}), root / "runs")
+        paths = evaluate(root / "runs" / "straight-cophase-N4", [2.0], EPISODES)
+        ep = read_table(paths[0], TEST_EPISODES)
+        return ep[ep.nominal].sort_values("episode"), read_table(paths[1], TEST_STEPS)
+
+    paper_root = tmp_path / "paper"
+    protocol(paper_root)
+    preset = tomllib.loads(preset_path("validated").read_text())
+    want, _ = protocol(tmp_path / "preset", **preset)
+    df = read_table(pv.run_validity(paper_root, tmp_path / "out", {"evm": {"evm": 0.0}}, episodes=EPISODES,
+                                    duration_s=2.0, grid_durations=()), BEYOND_VALIDITY)
+    got = df[df.model == "validated"].sort_values("episode")
+    np.testing.assert_array_equal(got.mean_rate.to_numpy(), want.mean_rate.to_numpy())
+    np.testing.assert_array_equal(got.final_distance.to_numpy(), want.final_distance.to_numpy())
+    flown = pv.bounded(load_scenario(**shape), pv.models({}, ("validated",))["validated"])
+    assert flown.to_dict() == load_scenario(path="validated", **shape).to_dict()
+    for key in set(preset) - {"z_min_m"}:  # each other key binds on this flight
+        other, _ = protocol(tmp_path / f"no-{key}", **{**preset, key: paper_default[key]})
+        assert not np.array_equal(other.mean_rate.to_numpy(), want.mean_rate.to_numpy()), f"{key} does not bind"

@@ -35,9 +35,10 @@ from risjam.stats.statistics import at_duration, pick_duration
 
 PAPER = "paper"
 #: the models of the figure, in their order (any other model in the data follows, alphabetically, before "all")
-MODELS = (PAPER, "distance", "evm", "noise", "all")
-_COLOURS = {PAPER: "0.45", "distance": "#0072B2", "evm": "#E69F00", "noise": "#009E73", "all": "#CC79A7"}
-_SPARE = ("#56B4E9", "#D55E00", "#F0E442")
+MODELS = (PAPER, "distance", "evm", "noise", "all", "validated")
+_COLOURS = {PAPER: "0.45", "distance": "#0072B2", "evm": "#E69F00", "noise": "#009E73", "all": "#CC79A7",
+            "validated": "#D55E00"}
+_SPARE = ("#56B4E9", "#F0E442", "#000000")
 PLANNER = "baseline3"
 PLANNER_N = 20  # the planner every system is measured against, when present (risjam.stats.measures.PLANNER_SYSTEM)
 COMMITTED, REPLANNED = "committed", "replanned"
@@ -94,6 +95,8 @@ def _model_label(model: str, df: pd.DataFrame) -> str:
         return f"σ² = {value('noise_dbm', -109.0):g} dBm"
     if model == "all":
         return "all bounds"
+    if model == "validated":
+        return "validated model (every link ≥ 10 m, 5 m floor, EVM, noise)"
     return model
 
 
@@ -196,7 +199,8 @@ def fig16(beyond_validity: pd.DataFrame, test_episodes: pd.DataFrame | None = No
         paper = nominal_rows(te) if len(te) else None
     known = [m for m in MODELS if m in set(df["model"]) and m != PAPER]
     extra = sorted(m for m in set(df["model"]) if m not in MODELS)
-    bounded = [m for m in known if m != "all"] + extra + (["all"] if "all" in known else [])
+    after = ("all", "validated")  # all bounds together, then the validated preset, last
+    bounded = [m for m in known if m not in after] + extra + [m for m in after if m in known]
     entries = sorted({(str(a), int(n), str(p)) for a, n, p in
                       df[["algo", "n_elements", "plan"]].drop_duplicates().itertuples(index=False)}, key=_order)
     values = _stats(df, paper, entries, [PAPER, *bounded])

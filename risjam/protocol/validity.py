@@ -8,7 +8,10 @@ nothing is re-trained) under each bound of :data:`BOUNDS` alone and under all of
 
 * ``distance``: ``ris_min_distance_m`` = 10 m (inside 10 m the R-U link is evaluated at 10 m on the same ray);
 * ``evm``: ``evm`` = 0.08 (3GPP TS 38.104's 64-QAM EVM at both ends; SINR ceiling 18.9 dB);
-* ``noise``: ``noise_dbm`` = -109 (σ² over 1 MHz).
+* ``noise``: ``noise_dbm`` = -109 (σ² over 1 MHz);
+* and each named scenario preset of :data:`PRESET_MODELS` as a model of its own (not part of ``all``): ``validated``
+  (``risjam/presets/validated.toml``) also bounds the B-U and J-U links at 10 m, keeps a 5 m altitude floor, and is
+  the model whose re-planned Baseline 3 the learners' gap is measured against under the validated model.
 
 Order of events: every bounded scenario is built first (a bad bound is an error before any rollout); then per run and
 model the run's flight is flown on the test episodes ``(TEST_STREAM, e)`` of the test protocol (common random
@@ -47,6 +50,8 @@ BOUNDS: dict[str, dict[str, float]] = {
     "noise": {"noise_dbm": -109.0},
 }
 ALL = "all"
+#: shipped scenario presets flown as models of their own, each with the preset's keys (``scenario.preset_overrides``)
+PRESET_MODELS: tuple[str, ...] = ("validated",)
 #: the mission durations of the paper's protocol: model ``all`` is flown at each (for :data:`GRID_ALGOS`)
 GRID_DURATIONS: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
 #: the systems the paper's claims compare (``risjam.stats.claims``: TD3, DDPG, Baselines 1 and 2, the co-phased flight)
@@ -55,12 +60,23 @@ PLANNER = "baseline3"
 REPLAN_DIR = "validity"
 
 
-def models(bounds: Mapping[str, Mapping[str, float]] = BOUNDS) -> dict[str, dict[str, float]]:
-    """Model name -> scenario keys: each bound alone, then ``all`` (their union)."""
+def models(bounds: Mapping[str, Mapping[str, float]] = BOUNDS, presets: Sequence[str] = ()
+           ) -> dict[str, dict[str, Any]]:
+    """Model name -> scenario keys: each bound alone, then ``all`` (their union), then each preset of ``presets``
+    (its file's keys; ``all`` does not include them)."""
+    from risjam.scenario import preset_overrides
+
     out = {name: dict(keys) for name, keys in bounds.items()}
     if ALL in out:
         raise RisjamError(f"a bound may not be named {ALL!r} (the name of all bounds together)")
     out[ALL] = {k: v for keys in bounds.values() for k, v in keys.items()}
+    for name in presets:
+        if name in out:
+            raise RisjamError(f"preset model {name!r} has the name of a bound")
+        keys = preset_overrides(name)
+        if not keys:
+            raise RisjamError(f"preset {name!r} sets no scenario key: it is the paper's model, not a bounded one")
+        out[name] = keys
     return out
 
 
@@ -98,10 +114,11 @@ def _planned_flight(plan, sc: Scenario):
 def run_validity(source, out: str | Path, bounds: Mapping[str, Mapping[str, float]] = BOUNDS,
                  episodes: int = EPISODES, duration_s: float = DURATION_S,
                  grid_durations: Sequence[float] = GRID_DURATIONS, grid_algos: Sequence[str] = GRID_ALGOS,
-                 replan: bool = True, inputs: Mapping[str, Any] | None = None, log=None) -> Path:
-    """Fig 16's data (module docstring): every complete run of ``source`` under each bound and all bounds at T =
-    ``duration_s``, under all bounds at each of ``grid_durations`` for ``grid_algos``, and Baseline 3 re-planned for
-    each model (``replan``); writes ``out/beyond_validity.csv``."""
+                 replan: bool = True, presets: Sequence[str] = PRESET_MODELS, inputs: Mapping[str, Any] | None = None,
+                 log=None) -> Path:
+    """Fig 16's data (module docstring): every complete run of ``source`` under each bound, all bounds and each
+    preset of ``presets`` at T = ``duration_s``, under all bounds at each of ``grid_durations`` for ``grid_algos``,
+    and Baseline 3 re-planned for each model (``replan``); writes ``out/beyond_validity.csv``."""
     t0, cpu0 = time.perf_counter(), time.process_time()
     check_common(episodes, duration_s)
     if not bounds:
@@ -113,7 +130,7 @@ def run_validity(source, out: str | Path, bounds: Mapping[str, Mapping[str, floa
     if not runs:
         raise RisjamError(f"{source}: no complete run to test")
     out = Path(out)
-    named = models(bounds)
+    named = models(bounds, presets)
     cases = []  # (run, model, T, paper scenario, bounded scenario), all built before any rollout
     for run in runs:
         for model, keys in named.items():

@@ -37,6 +37,9 @@ RATE_PLAN = "runs/baseline3-N20"  # the committed rate-optimal plan, relative to
 RETURN_PLAN = "gap/baseline3-return-N20"  # the return-optimal plan (``risjam baseline planner --hp objective=return``)
 BOUNDED_RETURN_PLAN = "gap/baseline3-return-N20-all"  # the same under the bounded model
 BOUNDED_MODEL = "all"  # the beyond_validity model of every bound at once
+#: the models other than the paper's: gap-split model name -> (beyond_validity model, its return-optimal plan)
+MODELS = {"bounded": (BOUNDED_MODEL, BOUNDED_RETURN_PLAN),
+          "validated": ("validated", "gap/baseline3-return-N20-validated")}
 LEARNED = ("td3", "ddpg", "baseline1", "baseline2")  # registry.LEARNED (stats reads tables, not systems)
 FIGURE_LEARNER = ("td3", 20)  # the learner drawn in Fig 17 (its seed of the largest return)
 
@@ -159,32 +162,40 @@ def compute(results: str | Path, duration_s: float = 30.0, rate_plan: str | Path
     return split, flights
 
 
-def compute_bounded(results: str | Path, duration_s: float = 30.0, return_plan: str | Path | None = None
-                    ) -> pd.DataFrame:
-    """The ``GAP_SPLIT`` rows under the bounded model (``beyond_validity`` model "all": ris_min_distance_m, evm,
-    noise_dbm bounded): the better of Baseline 3's two plans under it (the committed plan flown there, or its re-plan
-    for it: both a local optimiser's lower bounds, as in ``findings_validity``) and the learners as committed (rates of
-    ``beyond_validity.csv``), the return-optimal plan of :data:`BOUNDED_RETURN_PLAN`.  The learners' and the rate
-    plan's returns are NaN: their test flights under that model are not recorded."""
+def compute_bounded(results: str | Path, duration_s: float = 30.0, return_plan: str | Path | None = None,
+                    model: str = "bounded") -> pd.DataFrame:
+    """The ``GAP_SPLIT`` rows under a bounded model of :data:`MODELS` (``bounded``: ``beyond_validity`` model "all",
+    ris_min_distance_m, evm, noise_dbm bounded; ``validated``: the validated preset, every link >= 10 m and a 5 m
+    floor besides): the better of Baseline 3's two plans under it (the committed plan flown there, or its re-plan
+    for it: both a local optimiser's lower bounds, as in ``findings_validity``) and the learners as committed (rates
+    of ``beyond_validity.csv``), the return-optimal plan of the model's entry in :data:`MODELS`.  The learners' and
+    the rate plan's returns are NaN: their test flights under that model are not recorded."""
+    if model not in MODELS:
+        raise RisjamError(f"gap split: unknown model {model!r}; models: paper, {', '.join(MODELS)}")
+    validity_model, plan_dir = MODELS[model]
     results = Path(results)
     bv = read_table(results / "beyond_validity.csv", BEYOND_VALIDITY)
-    bv = bv[(bv["model"] == BOUNDED_MODEL) & np.isclose(bv["duration_s"], duration_s)].assign(nominal=True)
+    bv = bv[(bv["model"] == validity_model) & np.isclose(bv["duration_s"], duration_s)].assign(nominal=True)
     planner = bv[bv["algo"] == "baseline3"]  # the committed plan flown under the bounds, and its re-plan for them
-    rate_plan_rate = max(plan_rate(g, duration_s, f"bounded rate-optimal plan ({plan})")
+    if planner.empty:
+        raise RisjamError(f"gap split: beyond_validity.csv has no Baseline 3 under model {validity_model!r} "
+                          f"at T = {duration_s:g} s (risjam beyond validity)")
+    rate_plan_rate = max(plan_rate(g, duration_s, f"{model} rate-optimal plan ({plan})")
                          for plan, g in planner.groupby("plan", sort=True))
     learners = bv[(bv["plan"] == "committed") & bv["algo"].map(_learned)]
-    ret_r, ret_ret, _ = _plan_tables(Path(return_plan) if return_plan is not None else results / BOUNDED_RETURN_PLAN,
+    ret_r, ret_ret, _ = _plan_tables(Path(return_plan) if return_plan is not None else results / plan_dir,
                                      duration_s)
     return gap_split(None, learners, rate_plan_rate, ret_r,
-                     float("nan"), ret_ret, duration_s, model="bounded")
+                     float("nan"), ret_ret, duration_s, model=model)
 
 
 def write(results: str | Path, duration_s: float = 30.0) -> list[Path]:
-    """Write ``results/gap_split.csv`` (the paper's model, and the bounded one where its return-optimal plan
-    exists) and ``results/gap_flights.csv`` (atomically); return the files."""
+    """Write ``results/gap_split.csv`` (the paper's model, and each model of :data:`MODELS` whose return-optimal
+    plan exists) and ``results/gap_flights.csv`` (atomically); return the files."""
     split, flights = compute(results, duration_s)
-    if (Path(results) / BOUNDED_RETURN_PLAN).is_dir():
-        split = pd.concat([split, compute_bounded(results, duration_s)], ignore_index=True)
+    extra = [compute_bounded(results, duration_s, model=m) for m, (_, plan) in MODELS.items()
+             if (Path(results) / plan).is_dir()]
+    split = pd.concat([split, *extra], ignore_index=True)
     return [write_table(split, Path(results) / "gap_split.csv", GAP_SPLIT),
             write_table(flights, Path(results) / "gap_flights.csv", GAP_FLIGHTS)]
 

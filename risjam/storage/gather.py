@@ -288,6 +288,93 @@ def write_index(out: str | os.PathLike, runs: Sequence[GatheredRun]) -> Path:
     return out / INDEX
 
 
+#: what two runs of one system may differ in: provenance, the seeds, and the profile's settings that do not shape
+#: training (its name, checkpoints, test settings -- the tests are compared on their own --, later fields)
+_SEED_FREE = ("risjam_version", "git_commit")
+_TRAINING_PROFILE = ("episodes", "warmup_steps")
+
+
+def _system_key(config: Mapping[str, Any]) -> dict[str, Any]:
+    """A run's config without what more seeds of the same system may change (:data:`_SEED_FREE`; of the profile only
+    :data:`_TRAINING_PROFILE` is kept)."""
+    from risjam.scenario import scenario_from_record
+
+    d = {k: v for k, v in config.items() if k not in _SEED_FREE}
+    d["profile"] = {k: v for k, v in dict(d.get("profile", {})).items() if k in _TRAINING_PROFILE}
+    if "scenario" in d:  # keys a record predates take their legacy values, as when the run is read
+        d["scenario"] = json.loads(json.dumps(scenario_from_record(d["scenario"]).to_dict(), default=list))
+    return d
+
+
+def _first_difference(a: Mapping[str, Any], b: Mapping[str, Any], where: str = "") -> str | None:
+    """The dotted name of the first key in which two config dicts differ (None: equal)."""
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, Mapping) and isinstance(vb, Mapping):
+            sub = _first_difference(va, vb, f"{where}{k}.")
+            if sub:
+                return sub
+        elif va != vb:
+            return f"{where}{k} ({va!r} vs {vb!r})"
+    return None
+
+
+def add_seeds(results: str | os.PathLike, run_dirs: Sequence[str | os.PathLike], echo: Echo | None = None) -> Path:
+    """Add run directories that train more seeds of systems already in ``results/gathered.json`` to the index, each
+    right after the last run of its system, so that every table gathered from ``results`` (claims, figures,
+    returns) has those seeds too.  Everything is checked before the index is written (atomically):
+
+    * each run lies inside ``results`` (the index holds relative paths), has a complete test (its DONE marker), and
+      is not listed yet;
+    * its config equals that of an indexed run in everything but provenance and the profile's seeds (scenario,
+      hyperparameters, episodes, label), and its test has the same protocol settings;
+    * its seeds are disjoint from those of every indexed run of that system, and from the other runs added.
+
+    The committed runs are not touched.  Returns the index path."""
+    results = Path(results)
+    runs = indexed_runs(results)
+    if runs is None:
+        raise RisjamError(f"{results}: no {INDEX} to add seeds to")
+    listed = {r.path.resolve() for r in runs}
+    added: list[GatheredRun] = []
+    for run_dir in map(Path, run_dirs):
+        if not is_run_dir(run_dir):
+            raise RisjamError(f"{run_dir}: not a run directory (no config.json)")
+        if results.resolve() not in run_dir.resolve().parents:
+            raise RisjamError(f"{run_dir}: not inside {results} (the index lists paths relative to it)")
+        if run_dir.resolve() in listed:
+            raise RisjamError(f"{run_dir}: already in {results / INDEX}")
+        test = pick_test(run_dir, complete_only=True)
+        if test is None:
+            raise RisjamError(f"{run_dir}: no complete test (risjam test --run {run_dir})")
+        config = read_config(run_dir)
+        key = _system_key(config)
+        same = [r for r in runs if _system_key(r.config) == key]
+        if not same:
+            peers = [r for r in runs if r.config.get("algo") == config.get("algo")
+                     and r.config.get("n_elements") == config.get("n_elements")]
+            why = (f"it differs from {peers[0].path.name} in {_first_difference(_system_key(peers[0].config), key)}"
+                   if peers else f"no indexed run of {config.get('algo')} N={config.get('n_elements')}")
+            raise RisjamError(f"{run_dir}: not more seeds of an indexed system: {why}")
+        settings = ProtocolSettings.read(test)
+        if any(r.test_dir is not None and ProtocolSettings.read(r.test_dir) != settings for r in same):
+            raise RisjamError(f"{run_dir}: its test {test.name} has other protocol settings than "
+                              f"{same[0].path.name}'s")
+        seeds = set(config["profile"]["seeds"])
+        for other in [*same, *(a for a in added if _system_key(a.config) == key)]:
+            common = seeds & set(other.config["profile"]["seeds"])
+            if common:
+                raise RisjamError(f"{run_dir}: seeds {sorted(common)} are already in {other.path}")
+        added.append(GatheredRun(run_dir, config, test))
+    out = list(runs)
+    for new in added:
+        last = max(i for i, r in enumerate(out) if _system_key(r.config) == _system_key(new.config))
+        out.insert(last + 1, new)
+        if echo:
+            echo(f"added {new.path} (seeds {new.config['profile']['seeds']}, test {new.test_dir.name})")
+    return write_index(results, out)
+
+
 def indexed_runs(results: str | os.PathLike) -> list[GatheredRun] | None:
     """The runs and tests listed in ``results/gathered.json``; None without one.  A listed run or test that is
     missing, or a corrupt index, is a RisjamError."""
