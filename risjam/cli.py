@@ -730,6 +730,9 @@ def beyond_validity_cmd(
     replan: Annotated[bool, typer.Option("--replan/--no-replan", help="Re-plan Baseline 3 under each model.")] = True,
     presets: Annotated[str, typer.Option("--presets", help="Shipped scenario presets flown as models of their own "
                                          "(comma-separated; '' for none).")] = "validated",
+    extend: Annotated[bool, typer.Option("--extend", help="Keep the rows of an existing beyond_validity.csv made with "
+                                         "these settings and fly only the cases it lacks (a new model, more seeds)."
+                                         )] = False,
     results: ResultsOpt = Path("results"),
     run: RunOpt = None,
     out: BeyondOutOpt = None,
@@ -748,7 +751,7 @@ def beyond_validity_cmd(
     for name in named:
         load_scenario(path=name)  # one-line error naming an unknown preset
     _beyond("validity", results, run, out, episodes, duration, bounds=bounds, grid_durations=durations,
-            replan=replan, presets=named)
+            replan=replan, presets=named, extend=extend)
 
 
 @app.command("reference-check")

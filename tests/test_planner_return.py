@@ -218,6 +218,35 @@ def test_gap_split_table_recomputed_from_the_raw_csvs():
     assert (paper.return_gap_max < 1).all()  # no learned seed beats the return-optimal plan
 
 
+def test_gap_split_under_the_validated_model_recomputed_from_the_raw_csvs():
+    """The validated rows of gap_split.csv from beyond_validity.csv (model validated) and the validated
+    return-optimal plan's own test; and that plan was made under the preset and keeps its bounds: >= 10 m from the
+    BS, the jammer and the RIS and >= 5 m altitude in every slot.  Bugs caught: the paper-model plan used as the
+    validated one, the committed (paper) rate plan taken instead of the better of the two under the model."""
+    import tomllib
+
+    from risjam.scenario import preset_path
+
+    split = pd.read_csv(RESULTS / "gap_split.csv")
+    v = split[split.model == "validated"].set_index(["algo", "n_elements"])
+    bv = pd.read_csv(RESULTS / "beyond_validity.csv.gz").query("model == 'validated' and duration_s == 30")
+    rate_plan = bv.query("algo == 'baseline3'").groupby("plan").mean_rate.mean().max()
+    plan_dir = RESULTS / "gap" / "baseline3-return-N20-validated"
+    return_plan = pd.read_csv(next((plan_dir / "test").glob("episodes.csv*"))).query("duration_s == 30").mean_rate.mean()
+    assert v.reward_gap.to_numpy() == pytest.approx(return_plan / rate_plan, rel=1e-9)
+    assert v.rate_plan_rate.to_numpy() == pytest.approx(rate_plan, rel=1e-9)
+    td3 = bv.query("algo == 'td3' and n_elements == 20 and plan == 'committed'").groupby("seed").mean_rate.mean()
+    assert v.loc[("td3", 20)].rate_gap == pytest.approx((td3 / return_plan).mean(), rel=1e-9)
+    recorded = json.loads((plan_dir / "config.json").read_text())["scenario"]
+    for key, value in tomllib.loads(preset_path("validated").read_text()).items():
+        assert recorded[key] == value, key
+    steps = pd.read_csv(next((plan_dir / "test").glob("steps.csv*")))
+    q = steps[["x", "y", "z"]].to_numpy()
+    for node in ("q_bs", "q_jammer", "q_ris"):
+        assert np.linalg.norm(q - np.asarray(recorded[node]), axis=1).min() >= 10.0 - 1e-3, node
+    assert q[:, 2].min() >= 5.0 - 1e-6
+
+
 def test_fig17_draws_the_three_flights_from_the_table():
     from risjam.figures.gap import fig17
 

@@ -324,3 +324,37 @@ def test_the_validated_model_flies_what_the_test_protocol_flies_under_the_preset
     for key in set(preset) - {"z_min_m"}:  # each other key binds on this flight
         other, _ = protocol(tmp_path / f"no-{key}", **{**preset, key: paper_default[key]})
         assert not np.array_equal(other.mean_rate.to_numpy(), want.mean_rate.to_numpy()), f"{key} does not bind"
+
+
+def test_extend_flies_only_what_the_table_lacks_and_gives_the_rows_of_a_full_run(tiny, tmp_path, monkeypatch):
+    """A table made without the preset, extended with it, equals the table made with it in one go (row for row;
+    same machine), and the extension flies only the preset's cases.  Changed settings are refused and leave the
+    table as it was.  Bugs caught: every case flown again, old rows dropped, a model's rows reused under other
+    keys, a table of other episodes extended."""
+    root, _ = tiny
+    bounds = {"evm": {"evm": 0.3}}
+    kw = dict(episodes=2, duration_s=T, grid_durations=(2.0,))
+    full = read_table(pv.run_validity(root, tmp_path / "full", bounds, **kw), BEYOND_VALIDITY)
+    part = tmp_path / "part"
+    pv.run_validity(root, part, bounds, presets=(), **kw)
+    flown = []
+    real_fly = pv.fly
+
+    def counting_fly(policy, sim, episodes):
+        flown.append(sim.sc.z_min_m)
+        return real_fly(policy, sim, episodes)
+
+    monkeypatch.setattr(pv, "fly", counting_fly)
+    ext = read_table(pv.run_validity(root, part, bounds, extend=True, **kw), BEYOND_VALIDITY)
+    cols = ["model", "plan", "algo", "n_elements", "duration_s", "seed", "episode"]
+    pd.testing.assert_frame_equal(ext.sort_values(cols).reset_index(drop=True),
+                                  full.sort_values(cols).reset_index(drop=True), check_exact=True)
+    assert flown and set(flown) == {5.0}  # only the validated model's flights (its 5 m floor)
+    meta = json.loads((part / "beyond_validity.json").read_text())
+    assert set(meta["models"]) == {"evm", "all", "validated"}
+    before = (part / "beyond_validity.csv").read_bytes()
+    with pytest.raises(RisjamError, match="episodes = 2, not 3"):
+        pv.run_validity(root, part, bounds, extend=True, **{**kw, "episodes": 3})
+    with pytest.raises(RisjamError, match="model 'evm' was"):
+        pv.run_validity(root, part, {"evm": {"evm": 0.2}}, extend=True, **kw)
+    assert (part / "beyond_validity.csv").read_bytes() == before

@@ -115,10 +115,15 @@ def run_validity(source, out: str | Path, bounds: Mapping[str, Mapping[str, floa
                  episodes: int = EPISODES, duration_s: float = DURATION_S,
                  grid_durations: Sequence[float] = GRID_DURATIONS, grid_algos: Sequence[str] = GRID_ALGOS,
                  replan: bool = True, presets: Sequence[str] = PRESET_MODELS, inputs: Mapping[str, Any] | None = None,
-                 log=None) -> Path:
+                 extend: bool = False, log=None) -> Path:
     """Fig 16's data (module docstring): every complete run of ``source`` under each bound, all bounds and each
     preset of ``presets`` at T = ``duration_s``, under all bounds at each of ``grid_durations`` for ``grid_algos``,
-    and Baseline 3 re-planned for each model (``replan``); writes ``out/beyond_validity.csv``."""
+    and Baseline 3 re-planned for each model (``replan``); writes ``out/beyond_validity.csv``.
+
+    ``extend``: keep the rows of an existing ``out/beyond_validity.csv`` and fly only the cases it lacks (a model
+    it does not have, a run whose seeds it does not have), e.g. a new preset or more seeds of a system.  Refused
+    when its settings (episodes, T, grid, a common model's keys) differ from these.  The rows of a case are the
+    same whether flown now or then (same episodes, same machine); the runs must be the ones it was made from."""
     t0, cpu0 = time.perf_counter(), time.process_time()
     check_common(episodes, duration_s)
     if not bounds:
@@ -137,8 +142,14 @@ def run_validity(source, out: str | Path, bounds: Mapping[str, Mapping[str, floa
             for t in [float(duration_s), *(grid if model == ALL and run.system in grid_algos else [])]:
                 sc = scenario_for_test(run.scenario, t)
                 cases.append((run, model, t, sc, bounded(sc, keys)))
+    old, old_meta = _extendable(out, named, episodes, duration_s, grid, grid_algos, replan) if extend else (None, {})
     rows = []
     for run, model, t, sc_paper, sc in cases:
+        if old is not None:
+            had = _had(old, run, model, t, replan and t == float(duration_s))
+            if had is not None:
+                rows.append(had)
+                continue
         cols = dict(algo=run.system, n_elements=run.n_elements, model=model, ris_min_distance_m=sc.ris_min_distance_m,
                     evm=sc.evm, noise_dbm=sc.noise_dbm, duration_s=t)
         if run.algo == PLANNER:
@@ -154,6 +165,54 @@ def run_validity(source, out: str | Path, bounds: Mapping[str, Mapping[str, floa
         rows.append(episode_rows(policy.seeds, per, plan="committed", **cols))
         if log:
             log(f"{run.path.name} {model} T={t:g}s: {per['mean_rate'].mean():.3f} bit/s/Hz")
-    meta = {"runs": [str(r.path) for r in runs], "models": named, "episodes": episodes, "duration_s": duration_s,
+    paths = [str(r.path.resolve()) for r in runs]
+    if old is not None:  # the old table's runs (recorded relative to out's parent), then the new ones
+        before = [str((out.resolve().parent / r).resolve()) for r in old_meta.get("runs", [])]
+        paths = before + [p for p in paths if p not in before]
+        named = {**old_meta.get("models", {}), **named}
+    meta = {"runs": paths, "models": named, "episodes": episodes, "duration_s": duration_s,
             "grid_durations": grid, "grid_algos": list(grid_algos), "replan": bool(replan)}
     return write_experiment(rows, out, BEYOND_VALIDITY, meta, t0, cpu0, inputs)
+
+
+def _extendable(out: Path, named: Mapping[str, Mapping[str, Any]], episodes: int, duration_s: float,
+                grid: Sequence[float], grid_algos: Sequence[str], replan: bool) -> tuple[Any, dict[str, Any]]:
+    """The rows and record of ``out/beyond_validity.csv`` if these settings may extend it (None, {}: no table)."""
+    import json
+
+    from risjam.storage.schema import has_table, read_table
+
+    table, record = out / f"{BEYOND_VALIDITY.name}.csv", out / f"{BEYOND_VALIDITY.name}.json"
+    if not has_table(table):
+        return None, {}
+    try:
+        meta = json.loads(record.read_text())
+    except (OSError, ValueError):
+        raise RisjamError(f"--extend: {record} is missing or unreadable, so {table.name} cannot be extended") from None
+    want = {"episodes": episodes, "duration_s": duration_s, "grid_durations": list(grid),
+            "grid_algos": list(grid_algos), "replan": bool(replan)}
+    for key, value in want.items():
+        if meta.get(key) != value:
+            raise RisjamError(f"--extend: {table.name} was made with {key} = {meta.get(key)}, not {value}")
+    for model, keys in meta.get("models", {}).items():
+        if model in named and dict(named[model]) != keys:
+            raise RisjamError(f"--extend: model {model!r} was {keys} in {table.name}, not {dict(named[model])}")
+    return read_table(table, BEYOND_VALIDITY), meta
+
+
+def _had(old, run: Run, model: str, t: float, replanned: bool):
+    """The rows of ``old`` for this case (run's system, model, T, every seed of the run; for Baseline 3 its
+    committed plan and, if ``replanned``, its re-plan), or None if any of them is missing."""
+    import numpy as np
+
+    from risjam.storage.rundir import read_config
+
+    # a learned run's seeds; a plan or a reference flies one flight, recorded as seed 0
+    seeds = {0} if run.algo == PLANNER else set(read_config(run.path).get("profile", {}).get("seeds") or [0])
+    rows = old[(old["algo"] == run.system) & (old["n_elements"] == run.n_elements) & (old["model"] == model)
+               & np.isclose(old["duration_s"], t) & old["seed"].isin(seeds)]
+    plans = {"committed", "replanned"} if run.algo == PLANNER and replanned else {"committed"}
+    if rows.empty or set(rows["plan"]) != plans or \
+            any(set(g["seed"]) != seeds for _, g in rows.groupby("plan")):
+        return None
+    return rows

@@ -481,7 +481,8 @@ def validity_tables(results: str | Path, tables: dict[str, object], n_boot: int 
             "validity_claims": validity_claims(validity, tables["claims"], tables["convergence"], n_boot)}  # type: ignore[arg-type]
 
 
-_MODEL_WORDS = {"distance": "R-U distance bound 10 m", "evm": "EVM 8 %", "noise": "σ² = −109 dBm", "all": "all bounds"}
+_MODEL_WORDS = {"distance": "R-U distance bound 10 m", "evm": "EVM 8 %", "noise": "σ² = −109 dBm", "all": "all bounds",
+                "validated": "validated model"}
 
 
 def validity_markdown(effects: pd.DataFrame | None, vclaims: pd.DataFrame | None) -> str:
@@ -489,7 +490,7 @@ def validity_markdown(effects: pd.DataFrame | None, vclaims: pd.DataFrame | None
     if effects is None or vclaims is None:
         return "\n### Which results survive a physically bounded model (Fig 16)\n\nNot run (no beyond_validity.csv).\n"
     t = effects.duration_s.iloc[0] if len(effects) else float("nan")
-    models = [m for m in ("distance", "evm", "noise", "all") if m in set(effects.model)]
+    models = [m for m in ("distance", "evm", "noise", "all", "validated") if m in set(effects.model)]
     rows = []
     for (system, plan), g in effects.groupby(["system", "plan"], sort=False):
         g = g.set_index("model")
