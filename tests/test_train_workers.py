@@ -45,7 +45,7 @@ def test_seeds_option_takes_ranges_and_lists():
 def test_two_workers_equal_one_stack_bit_for_bit(tmp_path):
     one = _train(tmp_path / "one", 1)
     two = _train(tmp_path / "two", 2)
-    assert (two / "DONE").is_file() and sorted(p.name for p in (two / tr.PARTS).iterdir()) == ["seeds-0-1", "seeds-2-2"]
+    assert (two / "DONE").is_file() and not (two / tr.PARTS).exists()  # merged, the parts removed
     assert (one / "train.csv").read_bytes() == (two / "train.csv").read_bytes()
     (s1, a1), (s2, a2) = _actors(one), _actors(two)
     assert s1 == s2 == [0, 1, 2] and torch.equal(a1, a2)

@@ -113,7 +113,7 @@ def claims_table(results: str | Path, n_boot: int = N_BOOT) -> tuple[pd.DataFram
     scores = system_scores(nominal, n_boot)
     train = tabs.get("train")
     if train is None:
-        train = pd.DataFrame({c: pd.Series(dtype=d) for c, d in TRAIN.columns.items()})
+        train = TRAIN.empty()
     available = [s for s in TWINS.values() if s in scores]
     table, skipped = evaluate_claims(aligned_claims(available), scores, convergence_table(train))
     return validate(table, CLAIMS, where="aligned claims"), skipped

@@ -225,8 +225,7 @@ def compute(results: str | Path, n_boot: int = N_BOOT) -> dict[str, object]:
     from risjam.stats.calibration import calibration_table
 
     train, nominal, _ = read_results(Path(results))
-    empty_train = pd.DataFrame({c: pd.Series(dtype=d) for c, d in TRAIN.columns.items()})
-    conv = convergence_table(train if train is not None else empty_train)
+    conv = convergence_table(train if train is not None else TRAIN.empty())
     scores = system_scores(nominal, n_boot)
     table, skipped = evaluate_claims(claims_for(scores), scores, conv)
     return {"claims": table, "goal_reach": goal_reach(scores), "optimality_gap": optimality_gap(scores),

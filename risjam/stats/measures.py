@@ -192,7 +192,7 @@ def measure(results: str | Path) -> dict[str, pd.DataFrame]:
     train, nominal, test = read_results(results)
     moved = test[~test.nominal]
     if train is None:
-        train = pd.DataFrame({c: pd.Series(dtype=d) for c, d in TRAIN.columns.items()})
+        train = TRAIN.empty()
 
     rows = []
     for (algo, n), g in train.groupby(["algo", "n_elements"], sort=False):

@@ -47,6 +47,10 @@ class Table:
     #: filled with NaN, "not recorded"), and NaN is allowed in them; writers of this version always fill them
     optional: tuple[str, ...] = ()
 
+    def empty(self) -> pd.DataFrame:
+        """A frame of this table with no rows (its columns and dtypes), e.g. a results directory without training."""
+        return pd.DataFrame({c: pd.Series(dtype=d) for c, d in self.columns.items()})
+
 
 TRAIN = Table(
     "train",

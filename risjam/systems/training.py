@@ -29,6 +29,7 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -453,7 +454,7 @@ def _train_split(algo: str, sc, profile: Profile, run_dir: Path, stacks: list[tu
                  resume: bool, progress, stop: StopRequest | None, label: str, n: int, cfg: TD3Config) -> Path:
     """Train each seed stack in its own process as ``run_dir/.parts/seeds-a-b`` (an ordinary, resumable run dir),
     then merge: train.csv (rows in the one-stack order: by episode, then seed as listed), policy.pt (actors in seed
-    order), config.json and DONE last, each written atomically.  A first SIGINT/SIGTERM is forwarded once to the
+    order), config.json and DONE last, each written atomically; then the parts are removed.  A first SIGINT/SIGTERM is forwarded once to the
     workers (each stops after its episode, checkpointed), a second one again (they stop at once); either way
     TrainingInterrupted names the earliest part's checkpoint."""
     import multiprocessing
@@ -529,6 +530,7 @@ def _train_split(algo: str, sc, profile: Profile, run_dir: Path, stacks: list[tu
         raise TrainingInterrupted(run_dir, int(signum), min(r[2] for r in stopped), min(r[3] for r in stopped),
                                   profile.episodes)
     _merge_parts(run_dir, [parts_dir / _part_name(st) for st in stacks], profile, label, n)
+    shutil.rmtree(parts_dir)  # merged and DONE: the parts (their checkpoints, copies of the merged tables) are spent
     return run_dir
 
 
