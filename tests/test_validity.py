@@ -336,7 +336,7 @@ def test_extend_flies_only_what_the_table_lacks_and_gives_the_rows_of_a_full_run
     kw = dict(episodes=2, duration_s=T, grid_durations=(2.0,))
     full = read_table(pv.run_validity(root, tmp_path / "full", bounds, **kw), BEYOND_VALIDITY)
     part = tmp_path / "part"
-    pv.run_validity(root, part, bounds, presets=(), **kw)
+    pv.run_validity(root, part, bounds, presets=(), inputs={"made": "by reproduce-all"}, **kw)
     flown = []
     real_fly = pv.fly
 
@@ -352,6 +352,7 @@ def test_extend_flies_only_what_the_table_lacks_and_gives_the_rows_of_a_full_run
     assert flown and set(flown) == {5.0}  # only the validated model's flights (its 5 m floor)
     meta = json.loads((part / "beyond_validity.json").read_text())
     assert set(meta["models"]) == {"evm", "all", "validated"}
+    assert meta["inputs"] == {"made": "by reproduce-all"}  # the same runs: the record of the inputs still holds
     before = (part / "beyond_validity.csv").read_bytes()
     with pytest.raises(RisjamError, match="episodes = 2, not 3"):
         pv.run_validity(root, part, bounds, extend=True, **{**kw, "episodes": 3})

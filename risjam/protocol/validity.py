@@ -123,7 +123,8 @@ def run_validity(source, out: str | Path, bounds: Mapping[str, Mapping[str, floa
     ``extend``: keep the rows of an existing ``out/beyond_validity.csv`` and fly only the cases it lacks (a model
     it does not have, a run whose seeds it does not have), e.g. a new preset or more seeds of a system.  Refused
     when its settings (episodes, T, grid, a common model's keys) differ from these.  The rows of a case are the
-    same whether flown now or then (same episodes, same machine); the runs must be the ones it was made from."""
+    same whether flown now or then (same episodes, same machine); the runs must be the ones it was made from.  With
+    no new run the table keeps its ``inputs`` record (reproduce-all's, which names the runs and settings only)."""
     t0, cpu0 = time.perf_counter(), time.process_time()
     check_common(episodes, duration_s)
     if not bounds:
@@ -168,6 +169,8 @@ def run_validity(source, out: str | Path, bounds: Mapping[str, Mapping[str, floa
     paths = [str(r.path.resolve()) for r in runs]
     if old is not None:  # the old table's runs (recorded relative to out's parent), then the new ones
         before = [str((out.resolve().parent / r).resolve()) for r in old_meta.get("runs", [])]
+        if inputs is None and set(paths) <= set(before):  # no new run: reproduce-all's record of the inputs holds
+            inputs = old_meta.get("inputs")
         paths = before + [p for p in paths if p not in before]
         named = {**old_meta.get("models", {}), **named}
     meta = {"runs": paths, "models": named, "episodes": episodes, "duration_s": duration_s,
