@@ -101,3 +101,22 @@ def test_only_the_ablated_scenario_keys_may_differ():
     other = json.loads(json.dumps(project))
     other["scenario"]["zeta"] = 2 * float(config["scenario"]["zeta"])
     assert ablation._comparable(other, ("envelope_rule",)) != ablation._comparable(config, ("envelope_rule",))
+
+
+@pytest.mark.parametrize("where, points, keys", ablation.PAIRS, ids=[p[0] for p in ablation.PAIRS])
+def test_each_committed_pair_is_its_runs_tables(where, points, keys):
+    """A committed pair's ablation tables are what its two runs give now (stale tables fail), and the runs differ
+    only in the learner options and the named scenario keys (ablation_table refuses anything else)."""
+    from risjam.storage.schema import ABLATION, ABLATION_SUMMARY, read_table
+
+    results = RUNS.parents[3]
+    runs = [(label, results / rel) for label, rel in points]
+    if not all((run / "test" / "DONE").is_file() for _, run in runs):
+        pytest.skip(f"{where}: its runs are not committed")
+    table = ablation.ablation_table(runs, keys)
+    committed = read_table(results / where / "ablation.csv", ABLATION)
+    pd.testing.assert_frame_equal(committed.reset_index(drop=True), table.reset_index(drop=True), check_dtype=False,
+                                  rtol=1e-9)
+    summary = read_table(results / where / "ablation_summary.csv", ABLATION_SUMMARY)
+    pd.testing.assert_frame_equal(summary.reset_index(drop=True), ablation.ablation_summary(table), check_dtype=False,
+                                  rtol=1e-9)

@@ -170,17 +170,27 @@ ENVELOPE_POINTS = (("… +γ 0.997, scale", COMMITTED_POINTS[-1][1]),
                    ("… +γ 0.997, project", f"{ENVELOPE_DIR}/td3-aligned-project-N20"))
 
 
+#: DDPG N=40 under "project" (the envelope pair's, which saturates and flies away) and the same with the actor's
+#: pre-activation penalty (rlkit's ``policy_pre_activation_weight``), a learner option: does it end the saturation?
+REMEDY_DIR = "sensitivity/ddpg-remedy"
+REMEDY_POINTS = (("DDPG N=40, project", "sensitivity/envelope-pair/runs/ddpg-N40/envelope_rule=project"),
+                 ("… + pre-activation penalty 1.0", f"{REMEDY_DIR}/runs/ddpg-N40/pre_activation_weight=1.0"))
+#: the committed pairs: (directory of their tables, points, scenario keys they may differ in)
+PAIRS = ((ENVELOPE_DIR, ENVELOPE_POINTS, ("envelope_rule",)), (REMEDY_DIR, REMEDY_POINTS, ()))
+
+
 def write_committed(results: str | Path) -> list[Path]:
     """The committed ablation's tables into ``results/sensitivity/aligned/`` from the points whose runs are complete,
-    and the envelope pair's into ``results/sensitivity/aligned-project/`` when its run is."""
+    and each pair's of :data:`PAIRS` into its directory when both its runs are."""
     results = Path(results)
     points = [(label, results / rel) for label, rel in COMMITTED_POINTS if (results / rel / "test" / "DONE").is_file()]
     if not points or points[0][0] != "paper":
         raise RisjamError(f"{results}: the ablation needs the paper point's complete run ({COMMITTED_POINTS[0][1]})")
     out = list(write(points, results / "sensitivity" / "aligned"))
-    pair = [(label, results / rel) for label, rel in ENVELOPE_POINTS]
-    if all((run / "test" / "DONE").is_file() for _, run in pair):
-        out += write(pair, results / ENVELOPE_DIR, ablated_keys=("envelope_rule",))
+    for where, points, keys in PAIRS:
+        pair = [(label, results / rel) for label, rel in points]
+        if all((run / "test" / "DONE").is_file() for _, run in pair):
+            out += write(pair, results / where, ablated_keys=keys)
     return out
 
 

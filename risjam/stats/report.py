@@ -342,24 +342,43 @@ def _summary_rows(summ: pd.DataFrame) -> list[list[object]]:
             for r in summ.itertuples(index=False)]
 
 
-def envelope_pair_markdown(results: str | Path) -> str:
-    """The aligned γ = 0.997 point under "scale" and under "project" (``sensitivity/aligned-project``; "" when
-    absent): summary and per seed, with the diagnosis of the project run where it was made."""
-    from risjam.stats.ablation import ENVELOPE_DIR
+#: the heading and the sentence of each committed pair (risjam.stats.ablation.PAIRS), by its directory
+_PAIR_TEXT = {
+    "sensitivity/aligned-project": (
+        "The aligned learner under each envelope rule (sensitivity/aligned-project, TD3 N=20, 3 seeds × 1500)",
+        "The reward ablation's γ = 0.997 point (envelope_rule = \"scale\") and the same point trained with "
+        "envelope_rule = \"project\""),
+    "sensitivity/ddpg-remedy": (
+        "A saturation remedy for DDPG (sensitivity/ddpg-remedy, DDPG N=40 under \"project\", 3 seeds × 1500)",
+        "DDPG N=40 under envelope_rule = \"project\" (the envelope pair's point) and the same with the actor's "
+        "pre-activation penalty λ (1/B) Σ ||x||² at λ = 1 (learner option pre_activation_weight)"),
+}
+
+
+def pair_markdown(results: str | Path, where: str) -> str:
+    """One committed pair of training points (``where``: its directory of ablation tables; "" when absent): summary
+    and per seed."""
     from risjam.storage.schema import ABLATION, ABLATION_SUMMARY, has_table, read_table
 
-    base = Path(results) / ENVELOPE_DIR
+    base = Path(results) / where
     if not (has_table(base / "ablation.csv") and has_table(base / "ablation_summary.csv")):
         return ""
+    heading, sentence = _PAIR_TEXT[where]
     per, summ = read_table(base / "ablation.csv", ABLATION), read_table(base / "ablation_summary.csv", ABLATION_SUMMARY)
     seeds = [[r.point, r.seed, f"{r.duration_s:g}", f"{r.rate:.3f}", f"{r.reached:.2f}", f"{r.median_distance_m:.1f}",
               f"{r.frozen_share:.2f}", f"{r.accel_saturation_last100:.2f}"] for r in per.itertuples(index=False)]
-    return ("\n### The aligned learner under each envelope rule (sensitivity/aligned-project, TD3 N=20, 3 seeds × "
-            "1500)\n\nThe reward ablation's γ = 0.997 point (envelope_rule = \"scale\") and the same point trained with "
-            "envelope_rule = \"project\"; vs first: rate − the scale point's, Welch 95 % CI, p and verdict.\n\n"
+    return (f"\n### {heading}\n\n{sentence}; vs first: rate − the first point's, Welch 95 % CI, p and verdict.\n\n"
             + table(SUMMARY_HEAD, _summary_rows(summ)) + "\n\nPer seed:\n\n"
             + table(["point", "seed", "T (s)", "rate", "reached", "median distance", "frozen share",
                      "accel. saturation"], seeds) + "\n")
+
+
+def envelope_pair_markdown(results: str | Path) -> str:
+    """Every committed pair of :data:`risjam.stats.ablation.PAIRS` (the aligned learner under each envelope rule,
+    the DDPG saturation remedy), those whose tables exist."""
+    from risjam.stats.ablation import PAIRS
+
+    return "".join(pair_markdown(results, where) for where, _, _ in PAIRS)
 
 
 def ablation_markdown(results: str | Path) -> str:
