@@ -154,6 +154,13 @@ def optimum_table(results: str | Path, durations: Sequence[float] = (30.0, 40.0)
     """The ``ALIGNED_OPTIMUM`` rows: per aligned system and T, its rate and return beside the plans (module docstring)."""
     results = Path(results)
     rows = []
+    memo: dict[tuple[str | None, float], tuple[float, float, str]] = {}  # a plan's numbers, read once per (plan, T)
+
+    def plan(rel: str | None, T: float) -> tuple[float, float, str]:
+        if (rel, T) not in memo:
+            memo[rel, T] = _plan(results, rel, T)
+        return memo[rel, T]
+
     for run in aligned_runs(results):
         tabs = tables([run], names=("test_episodes", "test_steps"))
         eps = tabs["test_episodes"]
@@ -166,8 +173,8 @@ def optimum_table(results: str | Path, durations: Sequence[float] = (30.0, 40.0)
             rate = per_seed.mean_rate.mean().to_numpy()
             reached = per_seed.reached.mean().to_numpy()
             ret = _aligned_returns(tabs["test_steps"], run.config, T).set_index("seed").episode_return
-            rate_plan, _, rate_dir = _plan(results, RATE_PLANS.get(n), T)
-            ret_plan_rate, ret_plan_return, ret_dir = _plan(results, RETURN_PLANS.get(n), T)
+            rate_plan, _, rate_dir = plan(RATE_PLANS.get(n), T)
+            ret_plan_rate, ret_plan_return, ret_dir = plan(RETURN_PLANS.get(n), T)
             lo, hi = _ci(rate)
             rows.append({"algo": algo, "n_elements": n, "duration_s": float(T), "seeds": int(rate.size),
                          "rate": float(rate.mean()), "rate_lo": lo, "rate_hi": hi,
