@@ -153,7 +153,7 @@ def test_beyond_tables_written(smoke):
                          "beyond_validity"}
     val = tabs["beyond_validity"]
     assert set(map(tuple, val[["algo", "n_elements"]].drop_duplicates().to_numpy())) == ALL
-    assert set(val.model) == {"distance", "evm", "noise", "all"}
+    assert set(val.model) == {"distance", "evm", "noise", "all", "validated"}  # the bounds, all, the preset
     assert set(val[val.plan == "replanned"].algo) == {"baseline3"}
     assert sorted(val[val.model == "all"].duration_s.unique()) == sorted(get_profile("smoke").durations_s)
     assert (out / "findings_validity.csv").is_file() and (out / "validity_claims.csv").is_file()
