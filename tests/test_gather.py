@@ -403,7 +403,7 @@ def test_add_seeds_extends_a_system_and_every_gathered_table_has_them(tmp_path):
     ("untested", "no complete test"),
     ("outside", "not inside"),
     ("listed", "already in"),
-    ("other-test", "other protocol settings"),
+    ("other-test", "no complete test with the protocol settings"),
 ])
 def test_add_seeds_refuses_what_is_not_more_seeds_and_leaves_the_index_as_it_was(tmp_path, case, needle):
     root = _results_with_index(tmp_path / "results")

@@ -327,7 +327,8 @@ def add_seeds(results: str | os.PathLike, run_dirs: Sequence[str | os.PathLike],
     * each run lies inside ``results`` (the index holds relative paths), has a complete test (its DONE marker), and
       is not listed yet;
     * its config equals that of an indexed run in everything but provenance and the profile's seeds (scenario,
-      hyperparameters, episodes, label), and its test has the same protocol settings;
+      hyperparameters, episodes, label), and it has a complete test with that run's protocol settings (the one
+      listed);
     * its seeds are disjoint from those of every indexed run of that system, and from the other runs added.
 
     The committed runs are not touched.  Returns the index path."""
@@ -344,8 +345,7 @@ def add_seeds(results: str | os.PathLike, run_dirs: Sequence[str | os.PathLike],
             raise RisjamError(f"{run_dir}: not inside {results} (the index lists paths relative to it)")
         if run_dir.resolve() in listed:
             raise RisjamError(f"{run_dir}: already in {results / INDEX}")
-        test = pick_test(run_dir, complete_only=True)
-        if test is None:
+        if pick_test(run_dir, complete_only=True) is None:
             raise RisjamError(f"{run_dir}: no complete test (risjam test --run {run_dir})")
         config = read_config(run_dir)
         key = _system_key(config)
@@ -356,10 +356,11 @@ def add_seeds(results: str | os.PathLike, run_dirs: Sequence[str | os.PathLike],
             why = (f"it differs from {peers[0].path.name} in {_first_difference(_system_key(peers[0].config), key)}"
                    if peers else f"no indexed run of {config.get('algo')} N={config.get('n_elements')}")
             raise RisjamError(f"{run_dir}: not more seeds of an indexed system: {why}")
-        settings = ProtocolSettings.read(test)
-        if any(r.test_dir is not None and ProtocolSettings.read(r.test_dir) != settings for r in same):
-            raise RisjamError(f"{run_dir}: its test {test.name} has other protocol settings than "
-                              f"{same[0].path.name}'s")
+        want = next((ProtocolSettings.read(r.test_dir) for r in same if r.test_dir is not None), None)
+        test = pick_test(run_dir, want, complete_only=True)  # the run's test with its system's protocol settings
+        if test is None:
+            raise RisjamError(f"{run_dir}: no complete test with the protocol settings of {same[0].path.name}'s "
+                              f"(e.g. its jammers: risjam test --run {run_dir} --jammer X,Y ...)")
         seeds = set(config["profile"]["seeds"])
         for other in [*same, *(a for a in added if _system_key(a.config) == key)]:
             common = seeds & set(other.config["profile"]["seeds"])
