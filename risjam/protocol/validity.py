@@ -144,10 +144,11 @@ def run_validity(source, out: str | Path, bounds: Mapping[str, Mapping[str, floa
                 sc = scenario_for_test(run.scenario, t)
                 cases.append((run, model, t, sc, bounded(sc, keys)))
     old, old_meta = _extendable(out, named, episodes, duration_s, grid, grid_algos, replan) if extend else (None, {})
+    seeds_of = {run.path: _flown_seeds(run) for run in runs} if old is not None else {}
     rows = []
     for run, model, t, sc_paper, sc in cases:
         if old is not None:
-            had = _had(old, run, model, t, replan and t == float(duration_s))
+            had = _had(old, run, seeds_of[run.path], model, t, replan and t == float(duration_s))
             if had is not None:
                 rows.append(had)
                 continue
@@ -203,15 +204,18 @@ def _extendable(out: Path, named: Mapping[str, Mapping[str, Any]], episodes: int
     return read_table(table, BEYOND_VALIDITY), meta
 
 
-def _had(old, run: Run, model: str, t: float, replanned: bool):
-    """The rows of ``old`` for this case (run's system, model, T, every seed of the run; for Baseline 3 its
+def _flown_seeds(run: Run) -> set[int]:
+    """The seeds of a run's rows: a learned run's seeds; a plan or a reference flies one flight, recorded as seed 0."""
+    from risjam.storage.rundir import read_config
+
+    return {0} if run.algo == PLANNER else set(read_config(run.path).get("profile", {}).get("seeds") or [0])
+
+
+def _had(old, run: Run, seeds: set[int], model: str, t: float, replanned: bool):
+    """The rows of ``old`` for this case (run's system, model, T, every one of ``seeds``; for Baseline 3 its
     committed plan and, if ``replanned``, its re-plan), or None if any of them is missing."""
     import numpy as np
 
-    from risjam.storage.rundir import read_config
-
-    # a learned run's seeds; a plan or a reference flies one flight, recorded as seed 0
-    seeds = {0} if run.algo == PLANNER else set(read_config(run.path).get("profile", {}).get("seeds") or [0])
     rows = old[(old["algo"] == run.system) & (old["n_elements"] == run.n_elements) & (old["model"] == model)
                & np.isclose(old["duration_s"], t) & old["seed"].isin(seeds)]
     plans = {"committed", "replanned"} if run.algo == PLANNER and replanned else {"committed"}

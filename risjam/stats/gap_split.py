@@ -163,18 +163,19 @@ def compute(results: str | Path, duration_s: float = 30.0, rate_plan: str | Path
 
 
 def compute_bounded(results: str | Path, duration_s: float = 30.0, return_plan: str | Path | None = None,
-                    model: str = "bounded") -> pd.DataFrame:
+                    model: str = "bounded", validity: pd.DataFrame | None = None) -> pd.DataFrame:
     """The ``GAP_SPLIT`` rows under a bounded model of :data:`MODELS` (``bounded``: ``beyond_validity`` model "all",
     ris_min_distance_m, evm, noise_dbm bounded; ``validated``: the validated preset, every link >= 10 m and a 5 m
     floor besides): the better of Baseline 3's two plans under it (the committed plan flown there, or its re-plan
     for it: both a local optimiser's lower bounds, as in ``findings_validity``) and the learners as committed (rates
     of ``beyond_validity.csv``), the return-optimal plan of the model's entry in :data:`MODELS`.  The learners' and
-    the rate plan's returns are NaN: their test flights under that model are not recorded."""
+    the rate plan's returns are NaN: their test flights under that model are not recorded.  ``validity``: the
+    ``beyond_validity`` table, if already read (else it is read from ``results``)."""
     if model not in MODELS:
         raise RisjamError(f"gap split: unknown model {model!r}; models: paper, {', '.join(MODELS)}")
     validity_model, plan_dir = MODELS[model]
     results = Path(results)
-    bv = read_table(results / "beyond_validity.csv", BEYOND_VALIDITY)
+    bv = read_table(results / "beyond_validity.csv", BEYOND_VALIDITY) if validity is None else validity
     bv = bv[(bv["model"] == validity_model) & np.isclose(bv["duration_s"], duration_s)].assign(nominal=True)
     planner = bv[bv["algo"] == "baseline3"]  # the committed plan flown under the bounds, and its re-plan for them
     if planner.empty:
@@ -193,8 +194,9 @@ def write(results: str | Path, duration_s: float = 30.0) -> list[Path]:
     """Write ``results/gap_split.csv`` (the paper's model, and each model of :data:`MODELS` whose return-optimal
     plan exists) and ``results/gap_flights.csv`` (atomically); return the files."""
     split, flights = compute(results, duration_s)
-    extra = [compute_bounded(results, duration_s, model=m) for m, (_, plan) in MODELS.items()
-             if (Path(results) / plan).is_dir()]
+    models = [m for m, (_, plan) in MODELS.items() if (Path(results) / plan).is_dir()]
+    validity = read_table(Path(results) / "beyond_validity.csv", BEYOND_VALIDITY) if models else None  # read once
+    extra = [compute_bounded(results, duration_s, model=m, validity=validity) for m in models]
     split = pd.concat([split, *extra], ignore_index=True)
     return [write_table(split, Path(results) / "gap_split.csv", GAP_SPLIT),
             write_table(flights, Path(results) / "gap_flights.csv", GAP_FLIGHTS)]

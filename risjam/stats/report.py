@@ -509,7 +509,9 @@ def validity_markdown(effects: pd.DataFrame | None, vclaims: pd.DataFrame | None
     if effects is None or vclaims is None:
         return "\n### Which results survive a physically bounded model (Fig 16)\n\nNot run (no beyond_validity.csv).\n"
     t = effects.duration_s.iloc[0] if len(effects) else float("nan")
-    models = [m for m in ("distance", "evm", "noise", "all", "validated") if m in set(effects.model)]
+    from risjam.protocol.validity import ALL, BOUNDS, PRESET_MODELS
+
+    models = [m for m in (*BOUNDS, ALL, *PRESET_MODELS) if m in set(effects.model)]  # the experiment's order
     rows = []
     for (system, plan), g in effects.groupby(["system", "plan"], sort=False):
         g = g.set_index("model")

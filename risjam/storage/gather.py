@@ -337,7 +337,8 @@ def add_seeds(results: str | os.PathLike, run_dirs: Sequence[str | os.PathLike],
     if runs is None:
         raise RisjamError(f"{results}: no {INDEX} to add seeds to")
     listed = {r.path.resolve() for r in runs}
-    added: list[GatheredRun] = []
+    indexed_keys = [_system_key(r.config) for r in runs]
+    added: list[tuple[GatheredRun, dict[str, Any]]] = []  # each new run with its system key
     for run_dir in map(Path, run_dirs):
         if not is_run_dir(run_dir):
             raise RisjamError(f"{run_dir}: not a run directory (no config.json)")
@@ -349,7 +350,7 @@ def add_seeds(results: str | os.PathLike, run_dirs: Sequence[str | os.PathLike],
             raise RisjamError(f"{run_dir}: no complete test (risjam test --run {run_dir})")
         config = read_config(run_dir)
         key = _system_key(config)
-        same = [r for r in runs if _system_key(r.config) == key]
+        same = [r for r, k in zip(runs, indexed_keys) if k == key]
         if not same:
             peers = [r for r in runs if r.config.get("algo") == config.get("algo")
                      and r.config.get("n_elements") == config.get("n_elements")]
@@ -362,15 +363,16 @@ def add_seeds(results: str | os.PathLike, run_dirs: Sequence[str | os.PathLike],
             raise RisjamError(f"{run_dir}: no complete test with the protocol settings of {same[0].path.name}'s "
                               f"(e.g. its jammers: risjam test --run {run_dir} --jammer X,Y ...)")
         seeds = set(config["profile"]["seeds"])
-        for other in [*same, *(a for a in added if _system_key(a.config) == key)]:
+        for other in [*same, *(a for a, k in added if k == key)]:
             common = seeds & set(other.config["profile"]["seeds"])
             if common:
                 raise RisjamError(f"{run_dir}: seeds {sorted(common)} are already in {other.path}")
-        added.append(GatheredRun(run_dir, config, test))
-    out = list(runs)
-    for new in added:
-        last = max(i for i, r in enumerate(out) if _system_key(r.config) == _system_key(new.config))
+        added.append((GatheredRun(run_dir, config, test), key))
+    out, keys = list(runs), list(indexed_keys)
+    for new, key in added:
+        last = max(i for i, k in enumerate(keys) if k == key)
         out.insert(last + 1, new)
+        keys.insert(last + 1, key)
         if echo:
             echo(f"added {new.path} (seeds {new.config['profile']['seeds']}, test {new.test_dir.name})")
     return write_index(results, out)

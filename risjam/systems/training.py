@@ -454,9 +454,9 @@ def _train_split(algo: str, sc, profile: Profile, run_dir: Path, stacks: list[tu
                  resume: bool, progress, stop: StopRequest | None, label: str, n: int, cfg: TD3Config) -> Path:
     """Train each seed stack in its own process as ``run_dir/.parts/seeds-a-b`` (an ordinary, resumable run dir),
     then merge: train.csv (rows in the one-stack order: by episode, then seed as listed), policy.pt (actors in seed
-    order), config.json and DONE last, each written atomically; then the parts are removed.  A first SIGINT/SIGTERM is forwarded once to the
-    workers (each stops after its episode, checkpointed), a second one again (they stop at once); either way
-    TrainingInterrupted names the earliest part's checkpoint."""
+    order), config.json and DONE last, each written atomically; then the parts are removed.  A first SIGINT/SIGTERM
+    is forwarded once to the workers (each stops after its episode, checkpointed), a second one again (they stop at
+    once); either way TrainingInterrupted names the earliest part's checkpoint."""
     import multiprocessing
 
     parts_dir = run_dir / PARTS
