@@ -621,10 +621,22 @@ def _beyond(name: str, results: Path, runs: Optional[List[Path]], out: Optional[
         raise RisjamError(f"--duration {duration:g}: {duration:g} is not a positive duration")
     if not runs and not results.is_dir():
         raise RisjamError(f"--results {results}: no such directory")
-    source = list(runs) if runs else results
+    source = list(runs) if runs else _beyond_source(name, results)
     target = default_out(results, out)
     ensure_writable_dir(target)
     typer.echo(f"wrote {EXPERIMENTS[name](source, target, episodes=episodes, duration_s=duration, **kw)}")
+
+
+def _beyond_source(name: str, results: Path):
+    """What ``risjam beyond NAME --results R`` flies: R's runs, or, where its index lists runs adding seeds to a
+    system, the runs reproduce-all gives that experiment (:func:`risjam.orchestration.reproduce.beyond_inputs`)."""
+    from risjam.orchestration.reproduce import beyond_inputs
+    from risjam.storage.gather import INDEX, indexed_runs, more_seeds
+
+    indexed = indexed_runs(results) if (results / INDEX).is_file() else None
+    if not indexed or not more_seeds(indexed):
+        return results
+    return [r.path for r in beyond_inputs(name, indexed)] or results
 
 
 @beyond_app.command("csi")

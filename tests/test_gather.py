@@ -432,3 +432,22 @@ def test_add_seeds_refuses_what_is_not_more_seeds_and_leaves_the_index_as_it_was
         with pytest.raises(RisjamError, match=r"seeds \[5\]"):
             G.add_seeds(root, [a, b])
         assert (root / G.INDEX).read_bytes() == before
+
+
+def test_beyond_experiments_other_than_validity_fly_each_systems_first_run(tmp_path):
+    """Runs adding seeds are flown by validity only (its claims need them); ``risjam beyond`` on a results directory
+    picks what reproduce-all picks.  Bugs caught: the added run in csi's inputs, or missing from validity's."""
+    from risjam.cli import _beyond_source
+    from risjam.orchestration.reproduce import ALL_SEEDS_BEYOND, beyond_inputs
+
+    root = _results_with_index(tmp_path)
+    assert _beyond_source("jammer-motion", root) == root  # nothing added: the results directory as before
+    more = _more(root, (2, 3))
+    G.add_seeds(root, [more])
+    assert G.more_seeds(G.indexed_runs(root)) == {more}
+    runs = G.indexed_runs(root)
+    for name in ("jammer-motion", "phase-bits", *ALL_SEEDS_BEYOND):
+        used = [r.path for r in beyond_inputs(name, runs)]
+        assert (more in used) == (name in ALL_SEEDS_BEYOND), name
+        assert root / "runs" / "td3-N20" in used
+        assert _beyond_source(name, root) == used

@@ -242,3 +242,59 @@ def test_policy_is_noise_free(smoke):
     obs = np.random.default_rng(0).standard_normal((1, 5, policy.obs_dim)).astype(np.float32)
     assert np.array_equal(policy.act(obs), policy.act(obs))
     assert policy.act(obs).shape == (1, 5, 43)
+
+
+def test_runs_adding_seeds_stay_listed_and_only_validity_flies_them(smoke, tmp_path):
+    """More seeds of a system (``risjam results add-seeds``) through reproduce-all: left out (with a notice) until
+    listed; once listed, kept right after their system with the same index, so the verdicts get their seeds.
+    Validity extends its table by their cases only: a planted value in a kept row survives (a recomputation would
+    restore it); the other beyond tables are untouched; a further invocation does no work.  Bugs caught: the added
+    run re-sorted or given its default test (index rewritten), validity recomputed, csi re-run on the new seeds."""
+    import json
+    import shutil
+
+    from risjam.orchestration.reproduce import system_job
+    from risjam.storage.gather import INDEX, add_seeds, indexed_runs
+    from risjam.storage.schema import BEYOND_VALIDITY, write_table
+
+    src, _ = smoke
+    out = tmp_path / "results"
+    shutil.copytree(src, out)
+    profile = get_profile("smoke")
+    b1 = next(s for s in SYSTEMS if s.algo == "baseline1")
+    run = Path(system_job("baseline1", b1.n, profile.replace(seeds=(7,)).to_dict(), {}, str(out / "runs" / "more")))
+    notes: list[str] = []
+    assert run not in [r.path for r in gathered_runs(out / "runs", profile, {}, notice=notes.append)]
+    assert len(notes) == 1 and "more seeds of baseline1-N0, not listed" in notes[0]
+
+    add_seeds(out, [run])
+    index = (out / INDEX).read_bytes()
+    names = [r.path.name for r in indexed_runs(out)]
+    assert names[names.index(b1.name) + 1] == b1.name  # the added run right after its system
+    validity = read_table(out / "beyond_validity.csv", BEYOND_VALIDITY)
+    planted = validity.copy()
+    planted.loc[0, "mean_rate"] = -1.0  # a kept row: survives an extension, not a recomputation
+    write_table(planted, out / "beyond_validity.csv", BEYOND_VALIDITY)
+    before = _state(out)
+    lines: list[str] = []
+    reproduce_all(profile, out, max_workers=2, echo=lines.append)
+    assert (out / INDEX).read_bytes() == index
+    assert sum("up to date, skipped" in ln for ln in lines) == len(BEYOND) - 1, lines
+    assert any("beyond-validity completed" in ln for ln in lines), lines
+    after = _state(out)
+    changed = {p for p in after if after[p] != before.get(p)}
+    assert changed and {p.name.split(".")[0] for p in changed} == {"beyond_validity"}  # its .csv(.gz), .json
+    got = read_table(out / "beyond_validity.csv", BEYOND_VALIDITY)
+    new = (got.algo == "baseline1") & (got.seed == 7)
+    assert new.any() and set(got[new].model) == set(validity.model)
+    pd.testing.assert_frame_equal(got[~new].reset_index(drop=True), planted)  # every old row kept, none re-flown
+    claims = read_table(out / "claims.csv", CLAIMS)  # the verdicts have the added seed
+    assert set(claims.loc[claims.system_b == "baseline1 N=0", "seeds_b"]) == {2}
+    record = json.loads((out / "beyond_validity.json").read_text())["inputs"]["runs"]
+    assert [r["run"] for r in record].count("runs/more/baseline1-N0") == 1
+
+    lines = []
+    before = _state(out)
+    reproduce_all(profile, out, max_workers=2, echo=lines.append)
+    assert sum("up to date, skipped" in ln for ln in lines) == len(BEYOND)
+    assert _state(out) == before and (out / INDEX).read_bytes() == index

@@ -22,7 +22,12 @@ Beyond the paper (:func:`beyond_step`): after the systems are tested, the four e
 ``risjam.protocol.beyond`` run on the gathered complete runs, with sizes by profile (:func:`beyond_settings`),
 each writing ``beyond_*.csv`` and ``beyond_*.json`` at the top of ``out``.  The JSON records under ``inputs`` the
 settings and a fingerprint of every input run (config without provenance, policy bytes); a table whose record
-matches is not recomputed, one whose record differs (or is missing) is.
+matches is not recomputed, one whose record differs (or is missing) is; validity's, made with the same settings,
+is extended (only the cases of new runs are flown).
+
+More seeds of a system, trained into a run directory below ``runs/`` and listed by ``risjam results add-seeds``,
+are gathered right after that system's run with its protocol's test (:func:`gathered_runs`), so every verdict has
+their seeds.  Of the beyond experiments only validity flies them (:data:`ALL_SEEDS_BEYOND`).
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ from risjam.storage.gather import GatheredRun, ProtocolSettings, gather, is_run_
 from risjam.storage.gather import RUN_TABLES, write_index
 from risjam.storage.gather import landmarks as scenario_landmarks
 from risjam.profiles import Profile
-from risjam.storage.rundir import mark_complete, read_config
+from risjam.storage.rundir import DONE, mark_complete, read_config
 from risjam.storage.schema import LANDMARKS, has_table, write_table
 
 # (algo, N) of Fig 4 (a)-(f); Baseline 1 has no RIS.
@@ -196,24 +201,57 @@ def check_profiles(runs_dir: Path, systems: Sequence[System], profile: Profile) 
         raise RisjamError(f"{'; '.join(bad)}: ask for its profile, or write to another --out")
 
 
-def gathered_runs(runs_dir: Path, profile: Profile, scenario_overrides: dict) -> list[GatheredRun]:
-    """The runs to gather: every system of :data:`SYSTEMS` whose test with this protocol is complete, then any other
-    run directory under ``runs_dir`` with its default test, in that order."""
-    from risjam.scenario import load_scenario
+def gathered_runs(runs_dir: Path, profile: Profile, scenario_overrides: dict,
+                  notice: Callable[[str], None] | None = None) -> list[GatheredRun]:
+    """The runs to gather: every system of :data:`SYSTEMS` whose test with this protocol is complete, each followed
+    by the runs that ``gathered.json`` lists as more seeds of it (``risjam results add-seeds``; with their test of
+    the system's protocol), then any other run directory under ``runs_dir`` with its default test, in that order.
 
+    A run that adds seeds is recognised as :func:`risjam.storage.gather.add_seeds` accepted it: listed in the index,
+    with the config of a system's run but provenance and seeds; so a second invocation writes the same index.  One
+    with the config of a system's run that is not listed (or lacks the protocol's test) is left out, with a
+    ``notice``: gathered with another test, or unchecked, its seeds would join that system's verdicts."""
+    from risjam.scenario import load_scenario
+    from risjam.storage.gather import listed_runs, more_seeds
+
+    runs_dir = Path(runs_dir)
     managed = {s.name: s for s in SYSTEMS}
 
-    def settings_for(run: GatheredRun) -> ProtocolSettings | None:
-        if run.path.parent != Path(runs_dir) or run.path.name not in managed:
-            return None
-        s = managed[run.path.name]
+    def settings(name: str) -> ProtocolSettings:
+        s = managed[name]
         return protocol(s.algo, profile, load_scenario({**s.scenario_overrides(scenario_overrides), "N": s.n}))
 
-    runs = gather([runs_dir], settings_for) if Path(runs_dir).is_dir() else []
-    runs = [r for r in runs
-            if r.path.name not in managed or (r.test_dir is not None and (r.test_dir / "DONE").is_file())]
+    def settings_for(run: GatheredRun) -> ProtocolSettings | None:
+        if run.path.parent != runs_dir or run.path.name not in managed:
+            return None
+        return settings(run.path.name)
+
+    def complete(r: GatheredRun) -> bool:
+        return r.test_dir is not None and (r.test_dir / DONE).is_file()
+
+    runs = gather([runs_dir], settings_for) if runs_dir.is_dir() else []
+    top = {r.path for r in runs if r.path.parent == runs_dir and r.path.name in managed}
+    own = [r for r in runs if r.path in top and complete(r)]
+    listed = {p.resolve(): i for i, p in enumerate(listed_runs(runs_dir.parent))}
     order = {name: i for i, name in enumerate(managed)}
-    return sorted(runs, key=lambda r: (order.get(r.path.name, len(order)), str(r.path)))
+    rank = {r.path: (order[r.path.name], 0, 0, "") for r in own}  # sort key: system, own run first, index position
+    added, left_out = [], set()
+    for run in sorted((r for r in runs if r.path not in top), key=lambda r: listed.get(r.path.resolve(), -1)):
+        system = next((r for r in own if more_seeds([r, run])), None)  # the system it adds seeds to, if any
+        if system is None:
+            continue
+        test = pick_test(run.path, settings(system.path.name), complete_only=True)
+        if test is None or run.path.resolve() not in listed:
+            left_out.add(run.path)
+            if notice:
+                notice(f"note: {run.path} not gathered: more seeds of {system.path.name}, " +
+                       ("not listed (risjam results add-seeds)" if test is not None else "without its protocol's test"))
+            continue
+        added.append(GatheredRun(run.path, run.config, test))
+        rank[run.path] = (order[system.path.name], 1, listed[run.path.resolve()], "")
+    others = [r for r in runs if r.path not in top and r.path not in rank and r.path not in left_out
+              and (r.path.name not in managed or complete(r))]
+    return sorted([*own, *added, *others], key=lambda r: rank.get(r.path, (len(order), 0, 0, str(r.path))))
 
 # ------------------------------------------------------------------------------------------------ beyond the paper
 #: the beyond-the-paper experiments, in the order they run (``risjam.protocol.experiments.EXPERIMENTS``)
@@ -243,8 +281,25 @@ def beyond_settings(profile: Profile) -> dict[str, dict[str, Any]]:
                    **grids.get(name, {})} for name in BEYOND}
 
 
+#: the beyond experiments that also fly the runs adding seeds to a system (``risjam results add-seeds``): validity,
+#: whose ``validity_claims.csv`` decides the claims again and so needs their seeds.  The others fly each system's
+#: first run (seeds 0-4 in ``results/``): descriptive sweeps whose grids are costly (CSI and RIS size took 1520 s and
+#: 1492 s on one core for those runs, most of it Baseline 2's Dinkelbach solves).
+ALL_SEEDS_BEYOND: tuple[str, ...] = ("validity",)
+
+
+def beyond_inputs(name: str, runs: Sequence[GatheredRun]) -> list:
+    """The complete runs (``beyond.Run``s) experiment ``name`` reads, of the gathered ``runs``: what its table
+    depends on (reproduce-all and ``risjam beyond`` on a results directory use the same)."""
+    from risjam.protocol.beyond import find_runs as beyond_runs
+    from risjam.storage.gather import more_seeds
+    from risjam.storage.rundir import is_complete
+
+    extra = set() if name in ALL_SEEDS_BEYOND else more_seeds(runs)
+    return _beyond_inputs(name, beyond_runs([r.path for r in runs if is_complete(r.path) and r.path not in extra]))
+
+
 def _beyond_inputs(name: str, runs) -> list:
-    """The runs an experiment reads (``beyond.Run``s): what its table depends on."""
     if name == "csi":
         return [r for r in runs if r.algo == "baseline2"]
     if name == "phase-bits":
@@ -297,6 +352,10 @@ def beyond_job(name: str, runs: list[str], out: str, settings: dict[str, Any], i
     kwargs = dict(settings)
     if "shapes" in kwargs:
         kwargs["shapes"] = [tuple(s) for s in kwargs["shapes"]]
+    if name == "validity":  # a table made with these settings keeps its rows: only the new runs' cases are flown
+        from risjam.protocol.validity import extendable
+
+        kwargs["extend"] = extendable(Path(out), **kwargs)
     path = EXPERIMENTS[name]([Path(r) for r in runs], out, inputs=inputs, **kwargs)
     mark_complete(Path(marker))
     return str(path)
@@ -308,16 +367,13 @@ def beyond_jobs(runs: Sequence[GatheredRun], out: Path, profile: Profile, echo: 
     experiment without the runs it needs (e.g. no Baseline 2 for csi) is left out with a notice."""
     import shutil
 
-    from risjam.protocol.beyond import find_runs as beyond_runs
     from risjam.orchestration.executors import Job
-    from risjam.storage.rundir import is_complete
 
-    complete = beyond_runs([r.path for r in runs if is_complete(r.path)])
     jobs = []
     for name, settings in beyond_settings(profile).items():
         if name not in experiments:
             continue
-        used = _beyond_inputs(name, complete)
+        used = beyond_inputs(name, runs)
         if not used and name != "ris-size":
             echo(f"beyond {name}: not run (no input run among the gathered ones)")
             continue
@@ -401,7 +457,7 @@ def reproduce_all(profile: Profile, out: str | Path, executor: str = "local", ad
 
     echo(f"reproduce-all: profile {profile.name}, {len(jobs)} systems, seeds {list(profile.seeds)}, -> {out}")
     report = run_sweep(jobs, executor=executor, max_workers=max_workers, address=address, on_event=on_event)
-    runs = gathered_runs(runs_dir, profile, overrides)
+    runs = gathered_runs(runs_dir, profile, overrides, notice=echo)
     kept = {r.path for r in runs}
     for system in SYSTEMS:
         path = runs_dir / system.name

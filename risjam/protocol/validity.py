@@ -179,6 +179,20 @@ def run_validity(source, out: str | Path, bounds: Mapping[str, Mapping[str, floa
     return write_experiment(rows, out, BEYOND_VALIDITY, meta, t0, cpu0, inputs)
 
 
+def extendable(out: str | Path, episodes: int = EPISODES, duration_s: float = DURATION_S,
+               grid_durations: Sequence[float] = GRID_DURATIONS, grid_algos: Sequence[str] = GRID_ALGOS,
+               replan: bool = True, bounds: Mapping[str, Mapping[str, float]] = BOUNDS,
+               presets: Sequence[str] = PRESET_MODELS) -> bool:
+    """Whether :func:`run_validity` with these settings may ``extend`` the table in ``out`` (reproduce-all then
+    flies only the cases it lacks, e.g. runs that add seeds); False without a table or with other settings."""
+    grid = sorted({float(t) for t in grid_durations} - {float(duration_s)})
+    try:
+        old, _ = _extendable(Path(out), models(bounds, presets), episodes, duration_s, grid, grid_algos, replan)
+    except RisjamError:
+        return False
+    return old is not None
+
+
 def _extendable(out: Path, named: Mapping[str, Mapping[str, Any]], episodes: int, duration_s: float,
                 grid: Sequence[float], grid_algos: Sequence[str], replan: bool) -> tuple[Any, dict[str, Any]]:
     """The rows and record of ``out/beyond_validity.csv`` if these settings may extend it (None, {}: no table)."""

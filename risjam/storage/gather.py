@@ -319,6 +319,20 @@ def _first_difference(a: Mapping[str, Any], b: Mapping[str, Any], where: str = "
     return None
 
 
+def more_seeds(runs: Sequence[GatheredRun]) -> set[Path]:
+    """The runs of ``runs`` that add seeds to a system listed before them (the same config but provenance and seeds,
+    as :func:`add_seeds` lists them): every run of a system but its first."""
+    seen: list[dict[str, Any]] = []
+    out: set[Path] = set()
+    for run in runs:
+        key = _system_key(run.config)
+        if key in seen:
+            out.add(run.path)
+        else:
+            seen.append(key)
+    return out
+
+
 def add_seeds(results: str | os.PathLike, run_dirs: Sequence[str | os.PathLike], echo: Echo | None = None) -> Path:
     """Add run directories that train more seeds of systems already in ``results/gathered.json`` to the index, each
     right after the last run of its system, so that every table gathered from ``results`` (claims, figures,
@@ -376,6 +390,15 @@ def add_seeds(results: str | os.PathLike, run_dirs: Sequence[str | os.PathLike],
         if echo:
             echo(f"added {new.path} (seeds {new.config['profile']['seeds']}, test {new.test_dir.name})")
     return write_index(results, out)
+
+
+def listed_runs(results: str | os.PathLike) -> list[Path]:
+    """The run directories ``results/gathered.json`` lists, in its order; [] without a readable index (which
+    reproduce-all then writes anew)."""
+    try:
+        return [Path(results) / str(e["run"]) for e in json.loads((Path(results) / INDEX).read_text())["runs"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
 
 
 def indexed_runs(results: str | os.PathLike) -> list[GatheredRun] | None:
