@@ -451,3 +451,31 @@ def test_beyond_experiments_other_than_validity_fly_each_systems_first_run(tmp_p
         assert (more in used) == (name in ALL_SEEDS_BEYOND), name
         assert root / "runs" / "td3-N20" in used
         assert _beyond_source(name, root) == used
+
+
+def test_first_seeds_verdicts_are_the_verdicts_without_the_added_run(tmp_path):
+    """claims.csv's *_first_seeds columns equal the claims of the same results without the added run, and differ
+    from the verdict's own columns once the added seeds differ.  Bugs caught: the added rows kept (first == all),
+    the wrong rows dropped (first != the results without them)."""
+    import shutil
+
+    from risjam.stats.claims import compute
+    from risjam.storage.schema import write_table
+
+    root = _results_with_index(tmp_path / "results")
+    before = tmp_path / "before"
+    shutil.copytree(root, before)
+    more = _more(root, (2, 3))
+    eps = read_table(more / "test" / "episodes.csv", TEST_EPISODES)
+    eps["mean_rate"] += 1.0 + 0.1 * eps.seed  # seeds of their own
+    write_table(eps, more / "test" / "episodes.csv", TEST_EPISODES)
+    G.add_seeds(root, [more])
+    alone = compute(before)["claims"].set_index("claim_id")
+    got = compute(root)["claims"].set_index("claim_id")
+    assert len(got) and got.index.equals(alone.index)
+    assert set(got.seeds_a[got.system_a == "td3 N=20"]) == {4}
+    np.testing.assert_array_equal(got.diff_first_seeds, alone["diff"])
+    assert (got.verdict_first_seeds == alone.verdict).all()
+    assert (alone.diff_first_seeds.equals(alone["diff"]))  # nothing added: the same columns
+    rate = (got.system_a.str.contains("td3 N=20") & (got.metric == "mean_rate") & ~got.duration.str.contains("slope"))
+    assert rate.any() and (got["diff"][rate] != got.diff_first_seeds[rate]).all()  # the added seeds' rates differ

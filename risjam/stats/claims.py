@@ -153,7 +153,9 @@ def reference_claims(systems: Sequence[str], duration: float = T_NOMINAL) -> lis
 CLAIM_COLUMNS = ["claim_id", "group", "figure", "statement", "metric", "duration", "system_a", "system_b",
                  "paper_direction", "seeds_a", "seeds_b", "mean_a", "mean_b", "diff", "ci_lo", "ci_hi", "p_value",
                  "df", "p_perm", "seeds_needed", "boot_lo", "boot_hi", "iqm_a", "iqm_b", "iqm_diff", "p_improve",
-                 "verdict", "verdict_bootstrap"]
+                 "verdict", "verdict_bootstrap", "diff_first_seeds", "p_first_seeds", "verdict_first_seeds"]
+#: the columns of the verdict on each system's first run alone (:func:`with_first_seeds`), beside the verdict
+FIRST_SEEDS_COLUMNS = {"diff": "diff_first_seeds", "p_value": "p_first_seeds", "verdict": "verdict_first_seeds"}
 
 
 def _side_name(side: Sequence[tuple[str, float]]) -> str:
@@ -208,7 +210,10 @@ def evaluate_claims(claims: Sequence[Claim], scores: dict[str, SystemScores], co
                      "seeds_a": min(t.point.size for t in side_a),
                      "seeds_b": min((t.point.size for t in side_b), default=0),
                      **decide(side_a, side_b, c.direction, c.claim_id, words)})
-    return pd.DataFrame(rows, columns=CLAIM_COLUMNS), skipped
+    table = pd.DataFrame(rows, columns=CLAIM_COLUMNS)
+    for col, first in FIRST_SEEDS_COLUMNS.items():  # no run adds seeds here (see with_first_seeds)
+        table[first] = table[col]
+    return table, skipped
 
 
 def claims_for(scores: dict[str, SystemScores]) -> list[Claim]:
@@ -228,5 +233,40 @@ def compute(results: str | Path, n_boot: int = N_BOOT) -> dict[str, object]:
     conv = convergence_table(train if train is not None else TRAIN.empty())
     scores = system_scores(nominal, n_boot)
     table, skipped = evaluate_claims(claims_for(scores), scores, conv)
+    table = with_first_seeds(table, Path(results), train, nominal, n_boot)
     return {"claims": table, "goal_reach": goal_reach(scores), "optimality_gap": optimality_gap(scores),
             "convergence": conv, "calibration": calibration_table(nominal), "skipped": skipped}
+
+
+
+def added_seed_rows(results: Path) -> set[tuple[str, int, int]]:
+    """(algo, n_elements, seed) of the rows that runs adding seeds to a system bring (``risjam results add-seeds``;
+    :func:`risjam.storage.gather.more_seeds`); empty without an index."""
+    from risjam.storage.gather import indexed_runs, more_seeds, rows_system
+
+    runs = indexed_runs(results) or []
+    extra = more_seeds(runs)
+    return {(*rows_system(r), int(s)) for r in runs if r.path in extra for s in r.config["profile"]["seeds"]}
+
+
+def with_first_seeds(table: pd.DataFrame, results: Path, train: pd.DataFrame | None, nominal: pd.DataFrame,
+                     n_boot: int = N_BOOT) -> pd.DataFrame:
+    """``table`` with :data:`FIRST_SEEDS_COLUMNS`: each claim decided by the same rule on each system's first run
+    alone (seeds 0-4 in ``results/``), so that the verdicts the added seeds moved can be traced.  Without runs
+    adding seeds they equal ``diff``, ``p_value`` and ``verdict``."""
+    added = added_seed_rows(results)
+    if not added:
+        return table
+    table = table.copy()
+
+    def first(df: pd.DataFrame) -> pd.DataFrame:
+        keys = pd.MultiIndex.from_frame(df[["algo", "n_elements", "seed"]].astype({"n_elements": int, "seed": int}))
+        return df[~keys.isin(list(added))]
+
+    conv = convergence_table(first(train) if train is not None else TRAIN.empty())
+    scores = system_scores(first(nominal), n_boot)
+    before, _ = evaluate_claims(claims_for(scores), scores, conv)
+    before = before.set_index("claim_id")
+    for col, name in FIRST_SEEDS_COLUMNS.items():
+        table[name] = table.claim_id.map(before[col])
+    return table

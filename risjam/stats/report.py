@@ -63,6 +63,28 @@ def calibration_markdown(cal: pd.DataFrame | None) -> str:
             f"nominal 5 %, ± its Monte-Carlo standard error; trials per cell {trials}.\n\n" + table(head, rows))
 
 
+def first_seeds_markdown(claims: pd.DataFrame) -> str:
+    """The claims whose verdict the runs adding seeds moved (``verdict_first_seeds``: each system's first run alone),
+    with the counts; "" where no run adds seeds (every first-seeds column equals its own)."""
+    first = claims.verdict_first_seeds
+    if claims.empty or first.isna().any() or (claims["diff"].equals(claims.diff_first_seeds) and
+                                              (claims.verdict == first).all()):
+        return ""  # nothing added (or a table written before these columns)
+    moved = claims[(claims.verdict != first).to_numpy(bool)]
+    grown = claims[(claims["diff"] != claims.diff_first_seeds).to_numpy(bool)]
+    rows = [[r.claim_id, r.system_a, r.system_b, f"{r.metric}, {r.duration}", f"{r.seeds_a}/{r.seeds_b}",
+             number(r.diff_first_seeds), _p(r.p_first_seeds), r.verdict_first_seeds, number(r["diff"]),
+             interval(r.ci_lo, r.ci_hi), _p(r.p_value), f"**{r.verdict}**"] for _, r in moved.iterrows()]
+    counts = ", ".join(f"{a} → {b}: {n}" for (a, b), n in
+                       moved.groupby(["verdict_first_seeds", "verdict"]).size().sort_index().items())
+    return ("### Verdicts the added seeds moved\n\nEach claim decided again on each system's first run alone (its "
+            "first seeds; the runs that `risjam results add-seeds` listed left out), by the same rule. "
+            f"{len(moved)} of {len(claims)} verdicts moved" + (f" ({counts})" if counts else "") +
+            f"; {len(grown)} of the {len(claims)} rest on more seeds than before (their A − B changed)." +
+            ("\n\n" + table(["claim", "A", "B", "metric", "seeds A/B", "A − B, first seeds", "p", "verdict",
+                               "A − B, all seeds", "95 % CI (Welch)", "p", "verdict"], rows) if rows else ""))
+
+
 def _iqm_note(r) -> str:
     same = abs(r.iqm_diff - r["diff"]) <= 1e-9 * max(1.0, abs(r["diff"]))
     return "= mean" if same else number(r.iqm_diff)
@@ -100,6 +122,9 @@ def claims_markdown(out: dict[str, object]) -> str:
                      (" (" + ", ".join(f"{a} → {b}: {n}" for (a, b), n in
                                        moved.groupby(["verdict_bootstrap", "verdict"]).size().sort_index().items()) + ")"
                       if len(moved) else "") + ".")
+    moved = first_seeds_markdown(claims)
+    if moved:
+        parts.append(moved)
     skipped = out.get("skipped") or []
     if skipped:
         missing = sorted({s for _, why in skipped if why.startswith("no data for ")

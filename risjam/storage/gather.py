@@ -490,7 +490,7 @@ def compact(root: str | os.PathLike, echo: Echo | None = None) -> Compacted:
     return done
 
 
-def _system(run: GatheredRun) -> tuple[str, int]:
+def rows_system(run: GatheredRun) -> tuple[str, int]:
     """(algo column, n_elements) of a run's rows, from its config.json."""
     from risjam.storage.rundir import system_of
     from risjam.storage.schema import system_name
@@ -511,7 +511,7 @@ def _drop_gathered(root: Path, present: list[str], done: Compacted, say: Echo) -
         if name in top:
             for algo, n in top[name][["algo", "n_elements"]].drop_duplicates().itertuples(index=False):
                 order.setdefault((str(algo), int(n)), len(order))
-    chosen = sorted((r for r in runs if _system(r) in order), key=lambda r: (order[_system(r)], str(r.path)))
+    chosen = sorted((r for r in runs if rows_system(r) in order), key=lambda r: (order[rows_system(r)], str(r.path)))
     mine = tables(chosen, names=present) if chosen else {}
     for name in present:
         path = table_file(root / f"{name}.csv")

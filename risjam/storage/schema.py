@@ -456,11 +456,14 @@ CLAIMS = Table(
         "verdict": "string",  # Reproduced | Contradicted | Inconclusive (reference: Better | Worse | Inconclusive):
         # the calibrated rule, Welch's CI (ci_lo, ci_hi) excludes 0
         "verdict_bootstrap": "string",  # the same words from the earlier rule, the bootstrap CI (boot_lo, boot_hi)
+        "diff_first_seeds": "float64",  # diff, p_value, verdict on each system's first run alone (its first seeds,
+        "p_first_seeds": "float64",  # 0-4 in results/): what the seeds that runs added by `results add-seeds`
+        "verdict_first_seeds": "string",  # changed; equal to diff, p_value, verdict where no run adds seeds
     },
     ("claim_id",),
     "One row per pairwise claim: difference over training seeds, Welch CI and p, permutation p, power, bootstrap CI, "
     "P(improvement), verdict (and the bootstrap rule's).",
-    optional=VERDICT_NAN,
+    optional=(*VERDICT_NAN, "diff_first_seeds", "p_first_seeds", "verdict_first_seeds"),  # NaN: written before them
 )
 
 CALIBRATION = Table(
