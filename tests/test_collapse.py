@@ -12,8 +12,9 @@ from risjam.stats.measures import frozen_flights
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 #: the committed learned seeds that fly one of three identical flights (positions equal to 1e-3 m at every slot);
-#: TD3 N=20 seed 7, of the later seeds 5-9, flies the third one too
+#: of the later seeds 5-9, TD3 N=40 seed 7 flies the first one and TD3 N=20 seed 7 the third
 IDENTICAL = {("td3", 20, 3), ("ddpg", 20, 0), ("ddpg", 20, 1), ("ddpg", 40, 2), ("ddpg", 40, 3),  # (-147.5, -72.0, 12.9)
+             ("td3", 40, 7),
              ("ddpg", 20, 3), ("ddpg", 40, 1),  # (-89.7, -129.8, 70.7)
              ("ddpg", 40, 0), ("ddpg", 40, 4), ("td3-b1", 20, 3), ("td3", 20, 7)}  # (-34.0, 39.2, 0.0)
 #: learned seeds committed: 5 per system, 10 for TD3 N=20, TD3 N=40, Baseline 1 and Baseline 2
@@ -52,7 +53,7 @@ def test_non_learned_systems_are_left_out():
 
 @pytest.mark.skipif(not (RESULTS / "gathered.json").is_file(), reason="no committed results")
 def test_committed_collapse_rule_names_the_identical_flights_and_no_steering_seed():
-    """All 11 committed seeds that fly an identical flight are collapsed, and so are the 2 that froze into a flight of
+    """All 12 committed seeds that fly an identical flight are collapsed, and so are the 2 that froze into a flight of
     their own; the other learned seeds steer (frozen share <= 0.38 against >= 0.80: a margin either side of 0.5)."""
     from risjam.storage.gather import gathered_table
 
