@@ -264,10 +264,12 @@ def test_under_the_aligned_reward_the_rate_optimal_plan_outscores_every_committe
 
 @pytest.mark.numeric
 def test_return_table_reproduces_the_measured_returns():
-    """The issue's measured numbers (ζ = 30, T = 30 s, 3 trajectory episodes per seed), rounded to units."""
+    """The issue's measured numbers (ζ = 30, T = 30 s, 3 trajectory episodes per seed), rounded to units, on the
+    seeds they were measured on (0-4: seeds 5-9 of four systems came later)."""
     if not HAVE_RESULTS:
         pytest.skip("no committed results")
-    s = rt.summary(rt.compute(RESULTS))
+    flights = rt.compute(RESULTS)
+    s = rt.summary(flights[flights.seed < 5])
     get = lambda algo, n, reward, gamma, col="mean": float(s[(s.algo == algo) & (s.n_elements == n) & (s.reward == reward)  # noqa: E731
                                                              & np.isclose(s.gamma, gamma)][col].iloc[0])
     measured = {("baseline3", 20): 3428, ("td3", 20): 3209, ("baseline1", 0): 3842, ("baseline2", 20): 3809,

@@ -204,10 +204,13 @@ def test_gap_split_table_recomputed_from_the_raw_csvs():
     assert set(paper.index) >= {("td3", 20), ("td3", 40), ("ddpg", 20), ("ddpg", 40), ("baseline1", 0),
                                 ("baseline2", 20)}
     ep = lambda run: pd.read_csv(next((RESULTS / run / "test").glob("episodes.csv*")))  # noqa: E731
+    ep_of = lambda run: pd.read_csv(next((RESULTS / run).glob("test-*4jam*/episodes.csv*")))  # noqa: E731
     rate_plan = ep("runs/baseline3-N20").query("duration_s == 30").mean_rate.mean()
     return_plan = ep("gap/baseline3-return-N20").query("duration_s == 30").mean_rate.mean()
     assert paper.reward_gap.to_numpy() == pytest.approx(return_plan / rate_plan, rel=1e-9)
-    td3 = ep("runs/td3-N20").query("duration_s == 30 and jammer_x == -25 and jammer_y == -25")
+    td3 = pd.concat([ep("runs/td3-N20"), ep_of("runs/seeds5-9/td3-N20")])  # seeds 0-4 and 5-9
+    td3 = td3.query("duration_s == 30 and jammer_x == -25 and jammer_y == -25")
+    assert sorted(td3.seed.unique()) == list(range(10))
     per_seed = td3.groupby("seed").mean_rate.mean() / return_plan
     row = paper.loc[("td3", 20)]
     assert row.rate_gap == pytest.approx(per_seed.mean(), rel=1e-9)
