@@ -212,7 +212,7 @@ def gathered_runs(runs_dir: Path, profile: Profile, scenario_overrides: dict,
     with the config of a system's run that is not listed (or lacks the protocol's test) is left out, with a
     ``notice``: gathered with another test, or unchecked, its seeds would join that system's verdicts."""
     from risjam.scenario import load_scenario
-    from risjam.storage.gather import listed_runs, more_seeds
+    from risjam.storage.gather import listed_runs, system_key
 
     runs_dir = Path(runs_dir)
     managed = {s.name: s for s in SYSTEMS}
@@ -235,9 +235,11 @@ def gathered_runs(runs_dir: Path, profile: Profile, scenario_overrides: dict,
     listed = {p.resolve(): i for i, p in enumerate(listed_runs(runs_dir.parent))}
     order = {name: i for i, name in enumerate(managed)}
     rank = {r.path: (order[r.path.name], 0, 0, "") for r in own}  # sort key: system, own run first, index position
+    own_keys = [(r, system_key(r.config)) for r in own]
     added, left_out = [], set()
     for run in sorted((r for r in runs if r.path not in top), key=lambda r: listed.get(r.path.resolve(), -1)):
-        system = next((r for r in own if more_seeds([r, run])), None)  # the system it adds seeds to, if any
+        key = system_key(run.config)
+        system = next((r for r, k in own_keys if k == key), None)  # the system it adds seeds to, if any
         if system is None:
             continue
         test = pick_test(run.path, settings(system.path.name), complete_only=True)
@@ -291,15 +293,20 @@ ALL_SEEDS_BEYOND: tuple[str, ...] = ("validity",)
 def beyond_inputs(name: str, runs: Sequence[GatheredRun]) -> list:
     """The complete runs (``beyond.Run``s) experiment ``name`` reads, of the gathered ``runs``: what its table
     depends on (reproduce-all and ``risjam beyond`` on a results directory use the same)."""
+    return _beyond_inputs(name, *_complete_runs(runs))
+
+
+def _complete_runs(runs: Sequence[GatheredRun]) -> tuple[list, set[Path]]:
+    """The complete runs of ``runs`` as ``beyond.Run``s, and the paths of those that add seeds to a system."""
     from risjam.protocol.beyond import find_runs as beyond_runs
     from risjam.storage.gather import more_seeds
     from risjam.storage.rundir import is_complete
 
-    extra = set() if name in ALL_SEEDS_BEYOND else more_seeds(runs)
-    return _beyond_inputs(name, beyond_runs([r.path for r in runs if is_complete(r.path) and r.path not in extra]))
+    return beyond_runs([r.path for r in runs if is_complete(r.path)]), more_seeds(runs)
 
 
-def _beyond_inputs(name: str, runs) -> list:
+def _beyond_inputs(name: str, complete, extra: set[Path]) -> list:
+    runs = complete if name in ALL_SEEDS_BEYOND else [r for r in complete if r.path not in extra]
     if name == "csi":
         return [r for r in runs if r.algo == "baseline2"]
     if name == "phase-bits":
@@ -370,10 +377,11 @@ def beyond_jobs(runs: Sequence[GatheredRun], out: Path, profile: Profile, echo: 
     from risjam.orchestration.executors import Job
 
     jobs = []
+    complete, extra = _complete_runs(runs)  # read once for every experiment
     for name, settings in beyond_settings(profile).items():
         if name not in experiments:
             continue
-        used = beyond_inputs(name, runs)
+        used = _beyond_inputs(name, complete, extra)
         if not used and name != "ris-size":
             echo(f"beyond {name}: not run (no input run among the gathered ones)")
             continue

@@ -186,23 +186,35 @@ def extendable(out: str | Path, episodes: int = EPISODES, duration_s: float = DU
     """Whether :func:`run_validity` with these settings may ``extend`` the table in ``out`` (reproduce-all then
     flies only the cases it lacks, e.g. runs that add seeds); False without a table or with other settings."""
     grid = sorted({float(t) for t in grid_durations} - {float(duration_s)})
-    try:
-        old, _ = _extendable(Path(out), models(bounds, presets), episodes, duration_s, grid, grid_algos, replan)
+    try:  # the record only: the table itself is read once, by run_validity
+        return _extension_record(Path(out), models(bounds, presets), episodes, duration_s, grid, grid_algos,
+                                 replan) is not None
     except RisjamError:
         return False
-    return old is not None
 
 
 def _extendable(out: Path, named: Mapping[str, Mapping[str, Any]], episodes: int, duration_s: float,
                 grid: Sequence[float], grid_algos: Sequence[str], replan: bool) -> tuple[Any, dict[str, Any]]:
     """The rows and record of ``out/beyond_validity.csv`` if these settings may extend it (None, {}: no table)."""
+    from risjam.storage.schema import read_table
+
+    meta = _extension_record(out, named, episodes, duration_s, grid, grid_algos, replan)
+    if meta is None:
+        return None, {}
+    return read_table(out / f"{BEYOND_VALIDITY.name}.csv", BEYOND_VALIDITY), meta
+
+
+def _extension_record(out: Path, named: Mapping[str, Mapping[str, Any]], episodes: int, duration_s: float,
+                      grid: Sequence[float], grid_algos: Sequence[str], replan: bool) -> dict[str, Any] | None:
+    """The record of ``out/beyond_validity.csv`` if these settings may extend it (None: no table); RisjamError
+    naming the setting that differs."""
     import json
 
-    from risjam.storage.schema import has_table, read_table
+    from risjam.storage.schema import has_table
 
     table, record = out / f"{BEYOND_VALIDITY.name}.csv", out / f"{BEYOND_VALIDITY.name}.json"
     if not has_table(table):
-        return None, {}
+        return None
     try:
         meta = json.loads(record.read_text())
     except (OSError, ValueError):
@@ -215,7 +227,7 @@ def _extendable(out: Path, named: Mapping[str, Mapping[str, Any]], episodes: int
     for model, keys in meta.get("models", {}).items():
         if model in named and dict(named[model]) != keys:
             raise RisjamError(f"--extend: model {model!r} was {keys} in {table.name}, not {dict(named[model])}")
-    return read_table(table, BEYOND_VALIDITY), meta
+    return meta
 
 
 def _flown_seeds(run: Run) -> set[int]:

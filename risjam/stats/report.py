@@ -122,9 +122,9 @@ def claims_markdown(out: dict[str, object]) -> str:
                      (" (" + ", ".join(f"{a} → {b}: {n}" for (a, b), n in
                                        moved.groupby(["verdict_bootstrap", "verdict"]).size().sort_index().items()) + ")"
                       if len(moved) else "") + ".")
-    moved = first_seeds_markdown(claims)
-    if moved:
-        parts.append(moved)
+    traced = first_seeds_markdown(claims)  # "" where no run adds seeds
+    if traced:
+        parts.append(traced)
     skipped = out.get("skipped") or []
     if skipped:
         missing = sorted({s for _, why in skipped if why.startswith("no data for ")

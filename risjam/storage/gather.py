@@ -294,7 +294,7 @@ _SEED_FREE = ("risjam_version", "git_commit")
 _TRAINING_PROFILE = ("episodes", "warmup_steps")
 
 
-def _system_key(config: Mapping[str, Any]) -> dict[str, Any]:
+def system_key(config: Mapping[str, Any]) -> dict[str, Any]:
     """A run's config without what more seeds of the same system may change (:data:`_SEED_FREE`; of the profile only
     :data:`_TRAINING_PROFILE` is kept)."""
     from risjam.scenario import scenario_from_record
@@ -325,7 +325,7 @@ def more_seeds(runs: Sequence[GatheredRun]) -> set[Path]:
     seen: list[dict[str, Any]] = []
     out: set[Path] = set()
     for run in runs:
-        key = _system_key(run.config)
+        key = system_key(run.config)
         if key in seen:
             out.add(run.path)
         else:
@@ -351,7 +351,7 @@ def add_seeds(results: str | os.PathLike, run_dirs: Sequence[str | os.PathLike],
     if runs is None:
         raise RisjamError(f"{results}: no {INDEX} to add seeds to")
     listed = {r.path.resolve() for r in runs}
-    indexed_keys = [_system_key(r.config) for r in runs]
+    indexed_keys = [system_key(r.config) for r in runs]
     added: list[tuple[GatheredRun, dict[str, Any]]] = []  # each new run with its system key
     for run_dir in map(Path, run_dirs):
         if not is_run_dir(run_dir):
@@ -363,12 +363,12 @@ def add_seeds(results: str | os.PathLike, run_dirs: Sequence[str | os.PathLike],
         if pick_test(run_dir, complete_only=True) is None:
             raise RisjamError(f"{run_dir}: no complete test (risjam test --run {run_dir})")
         config = read_config(run_dir)
-        key = _system_key(config)
+        key = system_key(config)
         same = [r for r, k in zip(runs, indexed_keys) if k == key]
         if not same:
             peers = [r for r in runs if r.config.get("algo") == config.get("algo")
                      and r.config.get("n_elements") == config.get("n_elements")]
-            why = (f"it differs from {peers[0].path.name} in {_first_difference(_system_key(peers[0].config), key)}"
+            why = (f"it differs from {peers[0].path.name} in {_first_difference(system_key(peers[0].config), key)}"
                    if peers else f"no indexed run of {config.get('algo')} N={config.get('n_elements')}")
             raise RisjamError(f"{run_dir}: not more seeds of an indexed system: {why}")
         want = next((ProtocolSettings.read(r.test_dir) for r in same if r.test_dir is not None), None)
