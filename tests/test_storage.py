@@ -248,9 +248,11 @@ def test_committed_records_hold_no_machine_path():
 
 #: results/ budget.  A 5-seed learned system costs 4-6 MB (policy, train and test tables), a planner run ~1 MB, an
 #: ablation point of 3 seeds ~0.6 MB.  60 MB held the first reproduction; 100 MB holds the open issues' runs on top
-#: (seeds 5-9 of four systems, the rate-aligned systems, the optimum at N = 0/20/40 under two models, the ablations),
-#: and a clone stays small (the pack grows by the compressed changes only).
-RESULTS_BUDGET_MB = 100
+#: (seeds 5-9 of four systems, the rate-aligned systems, the optimum at N = 0/20/40 under two models, the ablations).
+#: 170 MB adds results/project, the learned systems retrained under envelope_rule = "project" (issue #30 item 5):
+#: seven systems at 5 seeds, four of them at 10, the references and the planner, ≈ 60-65 MB.  A clone stays small
+#: (the pack grows by the compressed changes only).
+RESULTS_BUDGET_MB = 170
 
 
 def test_committed_results_are_light():

@@ -19,6 +19,7 @@ import pandas as pd
 from risjam.stats import findings as fd
 from risjam.stats.aligned import aligned_markdown
 from risjam.stats.claims import VERDICT_RULE, compute
+from risjam.stats.envelope import envelope_markdown
 from risjam.stats.markdown import interval, markdown_table, number, table
 from risjam.stats.measures import PAPER_MAX_EPISODE, PLANNER_SYSTEM, measure
 from risjam.stats.reference import reference_markdown
@@ -499,7 +500,7 @@ def report_block(results: str | Path, n_boot: int = N_BOOT, tables: dict[str, ob
             + collapse_markdown(tables.get("collapse"), collapse_diagnosis_of(results))
             + gap_split_markdown(results) + ris_gain_markdown(results) + ablation_markdown(results)
             + envelope_pair_markdown(results) + aligned_markdown(results)
-            + reference_markdown(results))
+            + reference_markdown(results) + envelope_markdown(results))
 
 
 def standoff_of(results: str | Path) -> pd.DataFrame | None:

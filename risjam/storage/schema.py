@@ -1039,8 +1039,59 @@ RIS_GAIN_OPTIMAL = Table(
     optional=("reference_rate", "gain", "gain_ci_lo", "gain_ci_hi", "gain_p"),
 )
 
+# --- the reproduction retrained under envelope_rule = "project" against the committed one (risjam.stats.envelope) ---
+ENVELOPE_SYSTEMS = Table(
+    "envelope_systems",
+    {
+        "algo": "string",  # a learned system that results/project retrained under envelope_rule = "project"
+        "n_elements": "int64",
+        "duration_s": "float64",  # the T compared (the training mission, 30 s), nominal jammer
+        "seeds": "int64",  # the seeds both trees hold: the committed tree restricted to the project tree's
+        "metric": "string",  # mean_rate | final_distance | reached (per-seed test means) | frozen_seeds |
+        # saturated_seeds (collapsed seeds: collapse.csv's rule; collapse_diagnosis.csv's accel_saturation >= 0.5)
+        "scale": "float64",  # the mean over seeds (a count for the *_seeds metrics) under "scale" (committed)
+        "project": "float64",  # the same under "project"
+        "diff": "float64",  # project - scale
+        "ci_lo": "float64",  # 95 % Welch t CI of diff over per-seed means (NaN for counts)
+        "ci_hi": "float64",
+        "p_value": "float64",  # Welch's two-sided p (NaN for counts)
+        "verdict": "string",  # Higher | Lower | Inconclusive (project vs scale, by that CI); none for counts
+    },
+    ("algo", "n_elements", "duration_s", "metric"),
+    "Per system retrained under envelope_rule = \"project\" and metric at T = 30 s: each rule's mean over the same "
+    "seeds, project - scale with its Welch CI, and the collapsed seeds under each rule.",
+    optional=("scale", "project", "diff", "ci_lo", "ci_hi", "p_value"),
+)
+
+ENVELOPE_CLAIMS = Table(
+    "envelope_claims",
+    {
+        "claim_id": "string",  # a claim of claims.csv that both trees decide (the project tree's systems)
+        "group": "string",
+        "system_a": "string",
+        "system_b": "string",
+        "metric": "string",
+        "duration": "string",
+        "seeds_a": "int64",  # the same seeds in both trees
+        "seeds_b": "int64",
+        "diff_scale": "float64",  # A - B under "scale" (the committed runs on those seeds)
+        "p_scale": "float64",
+        "verdict_scale": "string",
+        "diff_project": "float64",  # A - B under "project"
+        "ci_lo_project": "float64",  # its 95 % CI (the claims' rule: Welch t; the episode bootstrap without a learner)
+        "ci_hi_project": "float64",
+        "p_project": "float64",
+        "verdict_project": "string",
+        "moved": "int64",  # 1: the verdicts differ
+    },
+    ("claim_id",),
+    "Per claim both trees decide: its verdict under envelope_rule = \"scale\" (committed) and \"project\", on the "
+    "same seeds.",
+    optional=("p_scale", "p_project"),
+)
+
 #: tables derived from the committed results (not written by reproduce-all), read by name like the beyond tables
-DERIVED_TABLES = {t.name: t for t in (GAP_SPLIT, GAP_FLIGHTS, RIS_GAIN_OPTIMAL)}
+DERIVED_TABLES = {t.name: t for t in (GAP_SPLIT, GAP_FLIGHTS, RIS_GAIN_OPTIMAL, ENVELOPE_SYSTEMS, ENVELOPE_CLAIMS)}
 
 # --- the reference check of TD3 / DDPG on Gymnasium tasks beside Stable-Baselines3 (issue #30 item 3;
 # risjam.protocol.reference_tasks, risjam.stats.reference; results/reference/) ---

@@ -1,0 +1,226 @@
+"""The reproduction retrained under the other envelope rule (issue #30 item 5; schemas ``ENVELOPE_SYSTEMS`` and
+``ENVELOPE_CLAIMS``, ``results/envelope_systems.csv`` and ``results/envelope_claims.csv``).
+
+The committed runs apply a request that breaks (1e)-(1f) under ``envelope_rule = "scale"``, our choice and a fault:
+a saturated actor braking at V_min or climbing at the pitch limit has no effect on the flight and no gradient to
+leave (``risjam.protocol.collapse``).  ``<results>/project`` holds systems trained and tested anew with
+``--set envelope_rule=project`` on the paper's schedule (``risjam reproduce-all --profile paper --out
+results/project --set envelope_rule=project --systems ...``).  Both trees are compared **on the same seeds**: the
+committed tree is restricted to the (system, seed) pairs the project tree holds, so a system with ten committed
+seeds and five retrained ones is compared on seeds 0-4.
+
+* ``envelope_systems``: per retrained system and metric at T = 30 s (nominal jammer), the mean over seeds under each
+  rule and project − scale with the REPORT's Welch t CI over per-seed means (``statistics.decide``; the two trees are
+  independent trainings, so the contrast is unpaired); and the collapsed seeds under each rule by the two collapse
+  rules: frozen flights (``collapse.csv``, the test-time rule) and saturated actors (``collapse_diagnosis.csv``'s
+  ``accel_saturation`` >= ``COLLAPSE_SATURATION``; NaN where a tree was not diagnosed).
+* ``envelope_claims``: every claim both trees can decide (the project tree's systems only), by the same rule on
+  each tree, and whether the verdict moved.
+
+Pure functions over tables (:func:`system_rows`, :func:`claim_rows`), one reader (:func:`compute`), one writer
+(:func:`write`; ``python -m risjam.stats.envelope``) and the REPORT's tables (:func:`envelope_markdown`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+
+from risjam.errors import RisjamError
+from risjam.stats.statistics import COLLAPSE_SATURATION, N_BOOT, decide, system_label
+
+PROJECT_DIR = "project"  # <results>/project: the systems retrained under envelope_rule = "project"
+DURATION_S = 30.0  # the training mission's T, at which the systems are compared
+METRICS = ("mean_rate", "final_distance", "reached")  # Welch-compared per-seed test metrics
+COUNTS = ("frozen_seeds", "saturated_seeds")  # collapsed seeds under each rule (no CI: counts)
+WORDS = ("Higher", "Lower", "Inconclusive")  # project − scale: its CI above 0, below 0, straddling it
+
+
+def same_seeds(df: pd.DataFrame, keys: pd.DataFrame) -> pd.DataFrame:
+    """The rows of ``df`` whose (algo, n_elements, seed) is among ``keys``'."""
+    cols = ["algo", "n_elements", "seed"]
+    want = pd.MultiIndex.from_frame(keys[cols].astype({"n_elements": int, "seed": int}).drop_duplicates())
+    have = pd.MultiIndex.from_frame(df[cols].astype({"n_elements": int, "seed": int}))
+    return df[have.isin(want)]
+
+
+def _count(df: pd.DataFrame | None, algo: str, n: int, seeds: Sequence[int], flag: pd.Series | None) -> float:
+    """How many of ``seeds`` of system (algo, n) ``flag`` marks in ``df`` (NaN without ``df`` or some seed's row)."""
+    if df is None or flag is None:
+        return float("nan")
+    sel = (df.algo == algo) & (df.n_elements == n) & df.seed.isin(list(seeds))
+    if int(sel.sum()) != len(seeds):
+        return float("nan")
+    return float(flag[sel].sum())
+
+
+def system_rows(scale: dict, project: dict, collapse: tuple, diagnosis: tuple,
+                duration_s: float = DURATION_S) -> pd.DataFrame:
+    """The ``ENVELOPE_SYSTEMS`` rows: ``scale`` / ``project`` are ``measures.system_scores`` of the two trees on the
+    same seeds; ``collapse`` / ``diagnosis`` the (scale, project) ``collapse.csv`` / ``collapse_diagnosis.csv``
+    frames (None where absent)."""
+    from risjam.stats.measures import test_term
+
+    rows = []
+    for name, p in project.items():
+        if not p.learned or name not in scale:
+            continue
+        s = scale[name]
+        if not (np.isclose(p.durations, duration_s).any() and np.isclose(s.durations, duration_s).any()):
+            continue
+        base = {"algo": p.algo, "n_elements": p.n_elements, "duration_s": duration_s, "seeds": int(p.seeds.size)}
+        for m in METRICS:
+            a, b = test_term(p, m, duration_s, [duration_s]), test_term(s, m, duration_s, [duration_s])
+            d = decide([a], [b], +1, f"envelope-{name}-{m}", WORDS)
+            rows.append({**base, "metric": m, "scale": float(b.point.mean()), "project": float(a.point.mean()),
+                         "diff": d["diff"], "ci_lo": d["ci_lo"], "ci_hi": d["ci_hi"], "p_value": d["p_value"],
+                         "verdict": d["verdict"]})
+        seeds = [int(x) for x in p.seeds]
+        flags = [(c, None if c is None else c.collapsed.astype(bool)) for c in collapse]
+        sats = [(g, None if g is None else g.accel_saturation >= COLLAPSE_SATURATION) for g in diagnosis]
+        for m, pair in (("frozen_seeds", flags), ("saturated_seeds", sats)):
+            (cs, fs), (cp, fp) = pair
+            vs, vp = _count(cs, p.algo, p.n_elements, seeds, fs), _count(cp, p.algo, p.n_elements, seeds, fp)
+            rows.append({**base, "metric": m, "scale": vs, "project": vp, "diff": vp - vs, "ci_lo": np.nan,
+                         "ci_hi": np.nan, "p_value": np.nan, "verdict": "none"})
+    from risjam.storage.schema import ENVELOPE_SYSTEMS
+
+    return pd.DataFrame(rows, columns=list(ENVELOPE_SYSTEMS.columns))
+
+
+def claim_rows(scale: pd.DataFrame, project: pd.DataFrame) -> pd.DataFrame:
+    """The ``ENVELOPE_CLAIMS`` rows from the two trees' claims tables (``claims.evaluate_claims`` on the same
+    seeds): the claims both decide, with the verdict under each rule."""
+    from risjam.storage.schema import ENVELOPE_CLAIMS
+
+    keep = ["claim_id", "group", "system_a", "system_b", "metric", "duration", "seeds_a", "seeds_b"]
+    s = scale.set_index("claim_id")
+    rows = []
+    for r in project.itertuples(index=False):
+        if r.claim_id not in s.index:
+            continue
+        b = s.loc[r.claim_id]
+        rows.append({**{k: getattr(r, k) for k in keep}, "diff_scale": b["diff"], "p_scale": b.p_value,
+                     "verdict_scale": b.verdict, "diff_project": r.diff, "ci_lo_project": r.ci_lo,
+                     "ci_hi_project": r.ci_hi, "p_project": r.p_value, "verdict_project": r.verdict,
+                     "moved": int(b.verdict != r.verdict)})
+    return pd.DataFrame(rows, columns=list(ENVELOPE_CLAIMS.columns))
+
+
+def _optional(path: Path, table) -> pd.DataFrame | None:
+    from risjam.storage.schema import has_table, read_table
+
+    return read_table(path, table) if has_table(path) else None
+
+
+def compute(results: str | Path, project: str | Path | None = None, n_boot: int = N_BOOT
+            ) -> dict[str, pd.DataFrame]:
+    """Both tables for ``results`` (the committed tree, ``scale``) against ``project`` (default
+    ``results/project``).  A project tree without a gathered test, or one not made under ``"project"``, is a
+    RisjamError (the comparison would be of nothing, or of the wrong thing)."""
+    from risjam.stats.claims import claims_for, evaluate_claims
+    from risjam.stats.measures import convergence_table, read_results, system_scores
+    from risjam.storage.gather import indexed_runs
+    from risjam.storage.schema import COLLAPSE, COLLAPSE_DIAGNOSIS, TRAIN
+
+    results = Path(results)
+    project = Path(project) if project is not None else results / PROJECT_DIR
+    runs = indexed_runs(project)
+    if not runs:
+        raise RisjamError(f"{project} has no gathered runs (run risjam reproduce-all --out {project} first)")
+    rules = {r.config.get("scenario", {}).get("envelope_rule") for r in runs}
+    if rules != {"project"}:
+        raise RisjamError(f"{project} holds runs with envelope_rule {sorted(map(str, rules))}, not only 'project'")
+    train_p, nominal_p, _ = read_results(project)
+    train_s, nominal_s, _ = read_results(results)
+    nominal_s = same_seeds(nominal_s, nominal_p)
+    train_p = train_p if train_p is not None else TRAIN.empty()
+    train_s = same_seeds(train_s, train_p) if train_s is not None else TRAIN.empty()
+    scores_p, scores_s = system_scores(nominal_p, n_boot), system_scores(nominal_s, n_boot)
+    claims = claims_for(scores_p)  # the same list for both trees: the project tree's systems decide which
+    on_p, _ = evaluate_claims(claims, scores_p, convergence_table(train_p))
+    on_s, _ = evaluate_claims(claims, scores_s, convergence_table(train_s))
+    collapse = tuple(_optional(d / "collapse.csv", COLLAPSE) for d in (results, project))
+    diagnosis = tuple(_optional(d / "collapse_diagnosis.csv", COLLAPSE_DIAGNOSIS) for d in (results, project))
+    return {"systems": system_rows(scores_s, scores_p, collapse, diagnosis), "claims": claim_rows(on_s, on_p)}
+
+
+def write(results: str | Path, project: str | Path | None = None) -> list[Path]:
+    """Write :func:`compute`'s tables to ``results/envelope_systems.csv`` and ``results/envelope_claims.csv``,
+    atomically; return the files written."""
+    from risjam.storage.schema import ENVELOPE_CLAIMS, ENVELOPE_SYSTEMS, write_table
+
+    out = compute(results, project)
+    return [write_table(out["systems"], Path(results) / "envelope_systems.csv", ENVELOPE_SYSTEMS),
+            write_table(out["claims"], Path(results) / "envelope_claims.csv", ENVELOPE_CLAIMS)]
+
+
+def _count_cell(r) -> str:
+    return "–" if not (np.isfinite(r.scale) and np.isfinite(r.project)) else f"{r.scale:.0f} → {r.project:.0f}"
+
+
+def envelope_markdown(results: str | Path) -> str:
+    """The REPORT's tables of the retrained tree (``envelope_systems.csv``, ``envelope_claims.csv``; "" when
+    absent): per system, each metric under both rules with project − scale; the claims both trees decide."""
+    from risjam.stats.markdown import interval, number, table
+    from risjam.storage.schema import ENVELOPE_CLAIMS, ENVELOPE_SYSTEMS, has_table, read_table
+
+    results = Path(results)
+    if not (has_table(results / "envelope_systems.csv") and has_table(results / "envelope_claims.csv")):
+        return ""
+    sysd = read_table(results / "envelope_systems.csv", ENVELOPE_SYSTEMS)
+    claims = read_table(results / "envelope_claims.csv", ENVELOPE_CLAIMS)
+    rows = []
+    for (algo, n), g in sysd.groupby(["algo", "n_elements"], sort=False):
+        m = g.set_index("metric")
+        cells = [system_label(algo, n), int(m.seeds.iloc[0])]
+        for k in METRICS:
+            r = m.loc[k]
+            p = f", p = {r.p_value:.2g}" if np.isfinite(r.p_value) else ""
+            cells += [f"{number(r.scale)} → {number(r.project)}",
+                      f"{number(r['diff'])} {interval(r.ci_lo, r.ci_hi)}{p}, {r.verdict}"]
+        cells += [_count_cell(m.loc[k]) for k in COUNTS]
+        rows.append(cells)
+    head = ["system", "seeds", "rate, scale → project", "project − scale (Welch 95 % CI)", "final distance (m)",
+            "project − scale", "reached", "project − scale", "frozen seeds", "saturated seeds"]
+    moved = int(claims.moved.sum())
+    crow = [[r.claim_id, r.system_a, r.system_b, f"{r.metric}, {r.duration}", f"{r.seeds_a}/{r.seeds_b}",
+             number(r.diff_scale), r.verdict_scale, number(r.diff_project),
+             interval(r.ci_lo_project, r.ci_hi_project), f"**{r.verdict_project}**" if r.moved else r.verdict_project]
+            for r in claims.itertuples(index=False)]
+    return ("\n### Retrained under envelope_rule = \"project\" (results/project)\n\n"
+            "Each system below trained and tested anew on the paper's schedule with `--set envelope_rule=project`, "
+            "against the committed runs (\"scale\") on the same seeds (envelope_systems.csv, envelope_claims.csv; "
+            f"T = {DURATION_S:g} s, nominal jammer). Frozen seeds: collapse.csv's rule; saturated seeds: the final "
+            f"actor's acceleration saturation ≥ {COLLAPSE_SATURATION:g} (collapse_diagnosis.csv; – where a tree was "
+            "not diagnosed).\n\n" + table(head, rows)
+            + f"\n\nThe claims both trees decide: {moved} of {len(claims)} verdicts moved (in bold).\n\n"
+            + table(["claim", "A", "B", "metric", "seeds A/B", "A − B, scale", "verdict", "A − B, project",
+                     "95 % CI", "verdict"], crow) + "\n")
+
+
+def _main(argv: Sequence[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m risjam.stats.envelope", description=__doc__.split("\n")[0])
+    ap.add_argument("results", nargs="?", type=Path, default=Path("results"), help="results directory (default: results)")
+    ap.add_argument("--project", type=Path, default=None, help=f"the retrained tree (default: RESULTS/{PROJECT_DIR})")
+    args = ap.parse_args(argv)
+    try:
+        paths = write(args.results, args.project)
+    except RisjamError as exc:
+        print(f"risjam: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    print("wrote " + ", ".join(map(str, paths)))
+    from risjam.storage.schema import ENVELOPE_SYSTEMS, read_table
+
+    df = read_table(paths[0], ENVELOPE_SYSTEMS)
+    df.insert(0, "system", [system_label(a, n) for a, n in zip(df.algo, df.n_elements)])
+    print(df.drop(columns=["algo", "n_elements"]).to_string(index=False, float_format="%.3f"))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    _main()

@@ -1,0 +1,154 @@
+"""The reproduction under envelope_rule = "project" against the committed one (risjam.stats.envelope): both trees on
+the same seeds, each contrast checked against scipy's Welch test and against the claims of a tree cut to those seeds
+by hand; the committed tables are what the trees give now."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from test_gather import fake_run
+
+from risjam.errors import RisjamError
+from risjam.stats import envelope as E
+from risjam.storage import gather as G
+from risjam.storage.schema import (COLLAPSE, ENVELOPE_CLAIMS, ENVELOPE_SYSTEMS, TEST_EPISODES, TRAIN, has_table, read_table,
+                                   write_table)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tree(root: Path, seeds, rule: str, shift: float) -> Path:
+    """A results tree of td3 N=20 and baseline1 at ``seeds`` under ``rule``; seed s of td3 rates + shift + 0.1 s, of
+    baseline1 + 0.03 s (seed spreads of their own, so Welch has a variance)."""
+    for algo, n, per_seed in (("td3", 20, 0.1), ("baseline1", 0, 0.03)):
+        run = fake_run(root / "runs", algo, n, seeds=seeds)
+        config = json.loads((run / "config.json").read_text())
+        config["profile"]["seeds"] = list(seeds)
+        config["scenario"]["envelope_rule"] = rule
+        (run / "config.json").write_text(json.dumps(config))
+        eps = read_table(run / "test" / "episodes.csv", TEST_EPISODES)
+        eps["mean_rate"] += per_seed * eps.seed + (shift if algo == "td3" else 0.0)
+        eps["final_distance"] += 7.0 * eps.seed * (algo == "td3")
+        write_table(eps, run / "test" / "episodes.csv", TEST_EPISODES)
+        (run / "test" / "DONE").write_text("")
+    G.write_index(root, G.gather([root / "runs"]))
+    return root
+
+
+@pytest.fixture()
+def trees(tmp_path) -> tuple[Path, Path]:
+    results = _tree(tmp_path / "results", (0, 1, 2, 3, 4), "scale", 0.0)
+    project = _tree(results / E.PROJECT_DIR, (0, 1, 2), "project", 0.5)
+    return results, project
+
+
+def _seed_means(tree: Path, algo: str, metric: str, seeds) -> np.ndarray:
+    eps = G.gathered_table(tree, "test_episodes")
+    at = eps[(eps.algo == algo) & np.isclose(eps.duration_s, 30.0) & eps.nominal & eps.seed.isin(list(seeds))]
+    return at.groupby("seed")[metric].mean().to_numpy()
+
+
+def test_systems_compare_the_same_seeds_by_welch(trees):
+    """project − scale per system equals scipy's Welch test on the per-seed means of seeds 0-2 of both trees.  Bugs
+    caught: the committed tree's seeds 3-4 kept (its mean moves by 0.15), a paired or pooled-variance CI."""
+    results, project = trees
+    df = E.compute(results)["systems"].set_index(["algo", "metric"])
+    assert set(df.index.get_level_values(0)) == {"td3", "baseline1"}
+    for algo in ("td3", "baseline1"):
+        for metric in ("mean_rate", "final_distance"):
+            p, s = _seed_means(project, algo, metric, (0, 1, 2)), _seed_means(results, algo, metric, (0, 1, 2))
+            r = df.loc[(algo, metric)]
+            assert r.seeds == 3
+            np.testing.assert_allclose([r.project, r.scale, r["diff"]], [p.mean(), s.mean(), p.mean() - s.mean()],
+                                       rtol=1e-12, atol=1e-12)
+            if algo == "td3":  # baseline1: the same per-seed values in both trees, a zero-width CI
+                ci = stats.ttest_ind(p, s, equal_var=False).confidence_interval(0.95)
+                np.testing.assert_allclose([r.ci_lo, r.ci_hi], [ci.low, ci.high], rtol=1e-9)
+    rate = df.loc[("td3", "mean_rate")]
+    assert rate["diff"] == pytest.approx(0.5) and rate.verdict == "Higher"
+    assert df.loc[("baseline1", "mean_rate")].verdict == "Inconclusive"  # the same rates under both rules
+
+
+def test_claims_are_those_of_the_committed_tree_cut_to_the_project_seeds(trees, tmp_path):
+    """diff_scale equals the claims of a copy of the committed tree whose runs hold seeds 0-2 only (test and training
+    tables cut by hand); diff_project equals the project tree's own claims.  Bug caught: the training claims
+    decided on all five committed seeds."""
+    from risjam.stats.claims import compute as claims
+
+    results, project = trees
+    got = E.compute(results, n_boot=200)["claims"].set_index("claim_id")  # n_boot: the bootstrap columns only
+    cut = tmp_path / "cut"
+    shutil.copytree(results, cut, ignore=shutil.ignore_patterns(E.PROJECT_DIR))
+    for run in (cut / "runs").iterdir():
+        eps = read_table(run / "test" / "episodes.csv", TEST_EPISODES)
+        write_table(eps[eps.seed <= 2], run / "test" / "episodes.csv", TEST_EPISODES)
+        train = read_table(run / "train.csv", TRAIN)
+        write_table(train[train.seed <= 2], run / "train.csv", TRAIN)
+    want_s, want_p = (claims(d, n_boot=200)["claims"].set_index("claim_id") for d in (cut, project))
+    assert len(got) and got.index.isin(want_s.index).all() and set(got.index) == set(want_p.index)
+    np.testing.assert_allclose(got.diff_scale, want_s.loc[got.index, "diff"], rtol=1e-12)
+    np.testing.assert_allclose(got.diff_project, want_p.loc[got.index, "diff"], rtol=1e-12)
+    assert (got.verdict_project == want_p.loc[got.index, "verdict"]).all()
+    assert (got.moved == (got.verdict_scale != got.verdict_project)).all()
+    assert got.loc["ris-rate-td3-20-30", "diff_project"] - got.loc["ris-rate-td3-20-30", "diff_scale"] == \
+        pytest.approx(0.5)
+
+
+def test_collapsed_seeds_are_counted_on_the_same_seeds(trees):
+    """frozen_seeds counts collapse.csv's flags of seeds 0-2 only; a tree without the table gives NaN, not 0."""
+    results, project = trees
+    rows = [("td3", 20, s, 30.0, 3, 0.9 if s in (1, 3, 4) else 0.1, s in (1, 3, 4), "") for s in range(5)]
+    write_table(pd.DataFrame(rows, columns=list(COLLAPSE.columns)), results / "collapse.csv", COLLAPSE)
+    df = E.compute(results)["systems"].set_index(["algo", "metric"])
+    frozen = df.loc[("td3", "frozen_seeds")]
+    assert frozen.scale == 1 and np.isnan(frozen.project) and frozen.verdict == "none"
+    assert np.isnan(df.loc[("baseline1", "frozen_seeds")].scale)  # no baseline1 rows: not counted as none
+
+
+def test_a_wrong_or_empty_project_tree_is_a_one_line_error(trees, tmp_path):
+    results, project = trees
+    config = json.loads((project / "runs" / "td3-N20" / "config.json").read_text())
+    config["scenario"]["envelope_rule"] = "scale"
+    (project / "runs" / "td3-N20" / "config.json").write_text(json.dumps(config))
+    with pytest.raises(RisjamError, match="envelope_rule"):
+        E.compute(results)
+    with pytest.raises(RisjamError, match="no gathered runs"):
+        E.compute(results, tmp_path / "nothing")
+    with pytest.raises(SystemExit) as exc:
+        E._main([str(results)])
+    assert exc.value.code == 2
+    assert not has_table(results / "envelope_systems.csv")  # nothing half-written
+
+
+def test_report_tables_show_the_written_tables(trees):
+    """The REPORT's section renders envelope_*.csv as written: a planted verdict and a planted moved claim show."""
+    results, _ = trees
+    assert E.envelope_markdown(results) == ""  # nothing written yet: no section
+    E.write(results)
+    claims = read_table(results / "envelope_claims.csv", ENVELOPE_CLAIMS)
+    claims.loc[0, ["verdict_project", "moved"]] = ["Planted", 1]
+    write_table(claims, results / "envelope_claims.csv", ENVELOPE_CLAIMS)
+    text = E.envelope_markdown(results)
+    assert f"{int(claims.moved.sum())} of {len(claims)} verdicts moved" in text and "**Planted**" in text
+    rate = read_table(results / "envelope_systems.csv", ENVELOPE_SYSTEMS).set_index(["algo", "metric"])
+    assert f"{rate.loc[('td3', 'mean_rate'), 'scale']:.3f} → {rate.loc[('td3', 'mean_rate'), 'project']:.3f}" in text
+
+
+@pytest.mark.skipif(not (ROOT / "results" / E.PROJECT_DIR / "gathered.json").is_file(), reason="no results/project")
+def test_committed_envelope_tables_are_what_the_trees_give_now():
+    """results/envelope_*.csv equal a recomputation from results/ and results/project (a stale table fails)."""
+    got = E.compute(ROOT / "results")
+    for name, table in (("systems", ENVELOPE_SYSTEMS), ("claims", ENVELOPE_CLAIMS)):
+        path = ROOT / "results" / f"envelope_{name}.csv"
+        assert has_table(path), f"{path.name} not written: python -m risjam.stats.envelope results"
+        committed = read_table(path, table)
+        now = got[name].reindex(columns=committed.columns)
+        pd.testing.assert_frame_equal(committed.reset_index(drop=True), now.reset_index(drop=True),
+                                      check_dtype=False, rtol=1e-9)
