@@ -18,7 +18,7 @@ from test_gather import fake_run
 from risjam.errors import RisjamError
 from risjam.stats import envelope as E
 from risjam.storage import gather as G
-from risjam.storage.schema import (COLLAPSE, ENVELOPE_CLAIMS, ENVELOPE_SYSTEMS, TEST_EPISODES, TRAIN, has_table, read_table,
+from risjam.storage.schema import (COLLAPSE, COLLAPSE_DIAGNOSIS, ENVELOPE_CLAIMS, ENVELOPE_SYSTEMS, TEST_EPISODES, TRAIN, has_table, read_table,
                                    write_table)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -102,7 +102,8 @@ def test_claims_are_those_of_the_committed_tree_cut_to_the_project_seeds(trees, 
 
 
 def test_collapsed_seeds_are_counted_on_the_same_seeds(trees):
-    """frozen_seeds counts collapse.csv's flags of seeds 0-2 only; a tree without the table gives NaN, not 0."""
+    """frozen_seeds counts collapse.csv's flags of seeds 0-2 only, saturated_seeds collapse_diagnosis.csv's
+    accel_saturation >= 0.5 of those seeds; a tree without the table gives NaN, not 0."""
     results, project = trees
     rows = [("td3", 20, s, 30.0, 3, 0.9 if s in (1, 3, 4) else 0.1, s in (1, 3, 4), "") for s in range(5)]
     write_table(pd.DataFrame(rows, columns=list(COLLAPSE.columns)), results / "collapse.csv", COLLAPSE)
@@ -110,6 +111,14 @@ def test_collapsed_seeds_are_counted_on_the_same_seeds(trees):
     frozen = df.loc[("td3", "frozen_seeds")]
     assert frozen.scale == 1 and np.isnan(frozen.project) and frozen.verdict == "none"
     assert np.isnan(df.loc[("baseline1", "frozen_seeds")].scale)  # no baseline1 rows: not counted as none
+    for tree, sat in ((results, (0.2, 0.5, 0.6, 0.9, 0.9)), (project, (0.99, 0.1, 0.49))):
+        diag = pd.DataFrame({"run": "runs/td3-N20", "algo": "td3", "n_elements": 20, "seed": range(len(sat)),
+                             "duration_s": 30.0, "envelope_rule": "x", "accel_saturation": sat,
+                             "phase_saturation": 0.0, "dead_share": 0.0, "lock": "none", "live_noise": 1.0,
+                             "live_noise_project": 1.0, "noise_kept": 1.0, "mean_speed": 20.0, "min_altitude_m": 5.0})
+        write_table(diag, tree / "collapse_diagnosis.csv", COLLAPSE_DIAGNOSIS)
+    sat = E.compute(results)["systems"].set_index(["algo", "metric"]).loc[("td3", "saturated_seeds")]
+    assert (sat.scale, sat.project, sat["diff"]) == (2, 1, -1)  # >= 0.5 counts; seeds 3-4 of the scale tree do not
 
 
 def test_a_wrong_or_empty_project_tree_is_a_one_line_error(trees, tmp_path):
