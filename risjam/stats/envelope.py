@@ -9,9 +9,11 @@ results/project --set envelope_rule=project --systems ...``).  Both trees are co
 committed tree is restricted to the (system, seed) pairs the project tree holds, so a system with ten committed
 seeds and five retrained ones is compared on seeds 0-4.
 
-* ``envelope_systems``: per retrained system and metric at T = 30 s (nominal jammer), the mean over seeds under each
-  rule and project − scale with the REPORT's Welch t CI over per-seed means (``statistics.decide``; the two trees are
-  independent trainings, so the contrast is unpaired); and the collapsed seeds under each rule by the two collapse
+* ``envelope_systems``: per system of the project tree and metric at T = 30 s (nominal jammer), the mean over seeds
+  under each rule and project − scale by the claims' rule (``statistics.decide``): for a learned system Welch's t CI
+  over per-seed means (the two trees are independent trainings, so the contrast is unpaired); for a planner or a
+  reference, which has no training, the paired episode bootstrap over the same test episodes (the rule should not
+  change a feasible flight).  And the collapsed seeds of a learned system under each rule by the two collapse
   rules: frozen flights (``collapse.csv``, the test-time rule) and saturated actors (``collapse_diagnosis.csv``'s
   ``accel_saturation`` >= ``COLLAPSE_SATURATION``; NaN where a tree was not diagnosed).
 * ``envelope_claims``: every claim both trees can decide (the project tree's systems only), by the same rule on
@@ -68,7 +70,7 @@ def system_rows(scale: dict, project: dict, collapse: tuple, diagnosis: tuple,
 
     rows = []
     for name, p in project.items():
-        if not p.learned or name not in scale:
+        if name not in scale:
             continue
         s = scale[name]
         if not (np.isclose(p.durations, duration_s).any() and np.isclose(s.durations, duration_s).any()):
@@ -80,6 +82,8 @@ def system_rows(scale: dict, project: dict, collapse: tuple, diagnosis: tuple,
             rows.append({**base, "metric": m, "scale": float(b.point.mean()), "project": float(a.point.mean()),
                          "diff": d["diff"], "ci_lo": d["ci_lo"], "ci_hi": d["ci_hi"], "p_value": d["p_value"],
                          "verdict": d["verdict"]})
+        if not p.learned:
+            continue
         seeds = [int(x) for x in p.seeds]
         flags = [(c, None if c is None else c.collapsed.astype(bool)) for c in collapse]
         sats = [(g, None if g is None else g.accel_saturation >= COLLAPSE_SATURATION) for g in diagnosis]
@@ -184,9 +188,9 @@ def envelope_markdown(results: str | Path) -> str:
             p = f", p = {r.p_value:.2g}" if np.isfinite(r.p_value) else ""
             cells += [f"{number(r.scale)} → {number(r.project)}",
                       f"{number(r['diff'])} {interval(r.ci_lo, r.ci_hi)}{p}, {r.verdict}"]
-        cells += [_count_cell(m.loc[k]) for k in COUNTS]
+        cells += [_count_cell(m.loc[k]) if k in m.index else "–" for k in COUNTS]  # none without a learner
         rows.append(cells)
-    head = ["system", "seeds", "rate, scale → project", "project − scale (Welch 95 % CI)", "final distance (m)",
+    head = ["system", "seeds", "rate, scale → project", "project − scale (95 % CI)", "final distance (m)",
             "project − scale", "reached", "project − scale", "frozen seeds", "saturated seeds"]
     moved = int(claims.moved.sum())
     crow = [[r.claim_id, r.system_a, r.system_b, f"{r.metric}, {r.duration}", f"{r.seeds_a}/{r.seeds_b}",
@@ -196,7 +200,8 @@ def envelope_markdown(results: str | Path) -> str:
     return ("\n### Retrained under envelope_rule = \"project\" (results/project)\n\n"
             "Each system below trained and tested anew on the paper's schedule with `--set envelope_rule=project`, "
             "against the committed runs (\"scale\") on the same seeds (envelope_systems.csv, envelope_claims.csv; "
-            f"T = {DURATION_S:g} s, nominal jammer). Frozen seeds: collapse.csv's rule; saturated seeds: the final "
+            f"T = {DURATION_S:g} s, nominal jammer). The CI is Welch's t over per-seed means for a learned system and the "
+            "paired episode bootstrap for a planner or a reference (no training: flown again). Frozen seeds: collapse.csv's rule; saturated seeds: the final "
             f"actor's acceleration saturation ≥ {COLLAPSE_SATURATION:g} (collapse_diagnosis.csv; – where a tree was "
             "not diagnosed).\n\n" + table(head, rows)
             + f"\n\nThe claims both trees decide: {moved} of {len(claims)} verdicts moved (in bold).\n\n"

@@ -1043,7 +1043,7 @@ RIS_GAIN_OPTIMAL = Table(
 ENVELOPE_SYSTEMS = Table(
     "envelope_systems",
     {
-        "algo": "string",  # a learned system that results/project retrained under envelope_rule = "project"
+        "algo": "string",  # a system of results/project (learned: retrained; planner, references: flown again)
         "n_elements": "int64",
         "duration_s": "float64",  # the T compared (the training mission, 30 s), nominal jammer
         "seeds": "int64",  # the seeds both trees hold: the committed tree restricted to the project tree's
@@ -1052,14 +1052,15 @@ ENVELOPE_SYSTEMS = Table(
         "scale": "float64",  # the mean over seeds (a count for the *_seeds metrics) under "scale" (committed)
         "project": "float64",  # the same under "project"
         "diff": "float64",  # project - scale
-        "ci_lo": "float64",  # 95 % Welch t CI of diff over per-seed means (NaN for counts)
+        "ci_lo": "float64",  # 95 % CI of diff: Welch t over per-seed means; paired episode bootstrap without a
+        # learner (NaN for counts)
         "ci_hi": "float64",
         "p_value": "float64",  # Welch's two-sided p (NaN for counts)
         "verdict": "string",  # Higher | Lower | Inconclusive (project vs scale, by that CI); none for counts
     },
     ("algo", "n_elements", "duration_s", "metric"),
-    "Per system retrained under envelope_rule = \"project\" and metric at T = 30 s: each rule's mean over the same "
-    "seeds, project - scale with its Welch CI, and the collapsed seeds under each rule.",
+    "Per system of results/project (made under envelope_rule = \"project\") and metric at T = 30 s: each rule's mean "
+    "over the same seeds, project - scale with its CI, and a learned system's collapsed seeds under each rule.",
     optional=("scale", "project", "diff", "ci_lo", "ci_hi", "p_value"),
 )
 
