@@ -359,3 +359,18 @@ def test_far_field_distance_closed_form():
     assert wl == pytest.approx(20.5, rel=1e-12) and m == pytest.approx(20.5 * 299.792458e6 / 754.4e6, rel=1e-4)
     assert rp.far_field_distance_m(5, 8, 0.5, -30.0)[0] == pytest.approx(44.5, rel=1e-12)
     assert "20.5 λ = 8.1 m for N = 20" in rp.far_field_text() and "44.5 λ = 17.7 m for N = 40" in rp.far_field_text()
+
+
+def test_of_seeds_selects_rows_by_system_and_seed_like_a_loop():
+    from risjam.stats.measures import of_seeds
+
+    rng = np.random.default_rng(3)
+    df = pd.DataFrame({"algo": rng.choice(["td3", "ddpg"], 200), "n_elements": rng.choice([20, 40], 200),
+                       "seed": rng.integers(0, 6, 200)})
+    keys = pd.DataFrame({"algo": ["td3", "td3", "ddpg"], "n_elements": [20, 20, 40], "seed": [1, 1, 4]})
+    want = {("td3", 20, 1), ("ddpg", 40, 4)}
+    loop = np.array([(r.algo, r.n_elements, r.seed) in want for r in df.itertuples()])
+    assert loop.any() and not loop.all()
+    np.testing.assert_array_equal(of_seeds(df, keys), loop)
+    np.testing.assert_array_equal(of_seeds(df, want), loop)  # tuples serve as well as a frame
+    np.testing.assert_array_equal(of_seeds(df.astype({"n_elements": float}), want), loop)  # a float-read column too

@@ -313,3 +313,13 @@ def test_committed_policies_load_with_weights_only():
         blob = load_blob(path, "policy file")
         assert isinstance(blob["actor"], torch.Tensor) and blob["seeds"]
     assert os.access(paths[0], os.R_OK)
+
+
+def test_read_optional_is_none_when_absent_and_still_refuses_a_corrupt_table(tmp_path):
+    assert schema.read_optional(tmp_path / "steps.csv", TEST_STEPS) is None
+    write_table(_steps(5), tmp_path / "steps.csv", TEST_STEPS)
+    pd.testing.assert_frame_equal(schema.read_optional(tmp_path / "steps.csv", TEST_STEPS),
+                                  read_table(tmp_path / "steps.csv", TEST_STEPS))
+    (tmp_path / "steps.csv").write_text("algo,seed\nx,not-a-number\n")
+    with pytest.raises(RisjamError):
+        schema.read_optional(tmp_path / "steps.csv", TEST_STEPS)

@@ -195,15 +195,15 @@ def aligned_markdown(results: str | Path) -> str:
     absent): each paper claim judged on the aligned twins beside its verdict in the paper block (claims.csv), the
     aligned learners against the paper's, and their fractions of the optimum."""
     from risjam.stats.markdown import table
-    from risjam.storage.schema import has_table, read_table
+    from risjam.storage.schema import has_table, read_optional, read_table
 
     results = Path(results)
     base = results / ALIGNED_DIR
     if not (has_table(base / "claims.csv") and has_table(base / "optimum.csv")):
         return ""
     claims, opt = read_table(base / "claims.csv", CLAIMS), read_table(base / "optimum.csv", ALIGNED_OPTIMUM)
-    paper = read_table(results / "claims.csv", CLAIMS).set_index("claim_id") if has_table(results / "claims.csv") \
-        else None
+    paper = read_optional(results / "claims.csv", CLAIMS)
+    paper = paper.set_index("claim_id") if paper is not None else None
     f = lambda x: f"{x:+.3f}" if abs(x) < 10 else f"{x:+.1f}"  # noqa: E731
     p = lambda x: "–" if not np.isfinite(x) else f"{x:.2g}"  # noqa: E731
 
@@ -252,13 +252,12 @@ def _seeds_markdown(base: Path) -> str:
     """Per seed (``aligned/seeds.csv``), with the dead share and the bound held from ``aligned/collapse_diagnosis.csv``
     (``risjam results diagnose-collapse results/aligned``) where it was run."""
     from risjam.stats.markdown import table
-    from risjam.storage.schema import ABLATION, COLLAPSE_DIAGNOSIS, has_table, read_table
+    from risjam.storage.schema import ABLATION, COLLAPSE_DIAGNOSIS, has_table, read_optional, read_table
 
     if not has_table(base / "seeds.csv"):
         return ""
     per = read_table(base / "seeds.csv", ABLATION)
-    diag = read_table(base / "collapse_diagnosis.csv", COLLAPSE_DIAGNOSIS) \
-        if has_table(base / "collapse_diagnosis.csv") else None
+    diag = read_optional(base / "collapse_diagnosis.csv", COLLAPSE_DIAGNOSIS)
 
     def why(system: str, seed: int) -> list[str]:
         if diag is None:

@@ -55,7 +55,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from risjam.stats.measures import (SystemScores, convergence_table, goal_reach, optimality_gap, read_results,
+from risjam.stats.measures import (SystemScores, convergence_table, goal_reach, of_seeds, optimality_gap, read_results,
                                    system_scores, test_term, train_term)
 from risjam.stats.statistics import N_BOOT, decide, system_label
 from risjam.storage.schema import TRAIN
@@ -260,8 +260,7 @@ def with_first_seeds(table: pd.DataFrame, results: Path, train: pd.DataFrame | N
     table = table.copy()
 
     def first(df: pd.DataFrame) -> pd.DataFrame:
-        keys = pd.MultiIndex.from_frame(df[["algo", "n_elements", "seed"]].astype({"n_elements": int, "seed": int}))
-        return df[~keys.isin(list(added))]
+        return df[~of_seeds(df, added)]
 
     conv = convergence_table(first(train) if train is not None else TRAIN.empty())
     scores = system_scores(first(nominal), n_boot)

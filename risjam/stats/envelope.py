@@ -45,10 +45,9 @@ WORDS = ("Higher", "Lower", "Inconclusive")  # project − scale: its CI above 0
 
 def same_seeds(df: pd.DataFrame, keys: pd.DataFrame) -> pd.DataFrame:
     """The rows of ``df`` whose (algo, n_elements, seed) is among ``keys``'."""
-    cols = ["algo", "n_elements", "seed"]
-    want = pd.MultiIndex.from_frame(keys[cols].astype({"n_elements": int, "seed": int}).drop_duplicates())
-    have = pd.MultiIndex.from_frame(df[cols].astype({"n_elements": int, "seed": int}))
-    return df[have.isin(want)]
+    from risjam.stats.measures import of_seeds
+
+    return df[of_seeds(df, keys)]
 
 
 def _count(df: pd.DataFrame | None, algo: str, n: int, seeds: Sequence[int], flag: pd.Series | None) -> float:
@@ -116,12 +115,6 @@ def claim_rows(scale: pd.DataFrame, project: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=list(ENVELOPE_CLAIMS.columns))
 
 
-def _optional(path: Path, table) -> pd.DataFrame | None:
-    from risjam.storage.schema import has_table, read_table
-
-    return read_table(path, table) if has_table(path) else None
-
-
 def compute(results: str | Path, project: str | Path | None = None, n_boot: int = N_BOOT
             ) -> dict[str, pd.DataFrame]:
     """Both tables for ``results`` (the committed tree, ``scale``) against ``project`` (default
@@ -130,7 +123,7 @@ def compute(results: str | Path, project: str | Path | None = None, n_boot: int 
     from risjam.stats.claims import claims_for, evaluate_claims
     from risjam.stats.measures import convergence_table, read_results, system_scores
     from risjam.storage.gather import indexed_runs
-    from risjam.storage.schema import COLLAPSE, COLLAPSE_DIAGNOSIS, TRAIN
+    from risjam.storage.schema import COLLAPSE, COLLAPSE_DIAGNOSIS, TRAIN, read_optional
 
     results = Path(results)
     project = Path(project) if project is not None else results / PROJECT_DIR
@@ -149,8 +142,8 @@ def compute(results: str | Path, project: str | Path | None = None, n_boot: int 
     claims = claims_for(scores_p)  # the same list for both trees: the project tree's systems decide which
     on_p, _ = evaluate_claims(claims, scores_p, convergence_table(train_p))
     on_s, _ = evaluate_claims(claims, scores_s, convergence_table(train_s))
-    collapse = tuple(_optional(d / "collapse.csv", COLLAPSE) for d in (results, project))
-    diagnosis = tuple(_optional(d / "collapse_diagnosis.csv", COLLAPSE_DIAGNOSIS) for d in (results, project))
+    collapse = tuple(read_optional(d / "collapse.csv", COLLAPSE) for d in (results, project))
+    diagnosis = tuple(read_optional(d / "collapse_diagnosis.csv", COLLAPSE_DIAGNOSIS) for d in (results, project))
     return {"systems": system_rows(scores_s, scores_p, collapse, diagnosis), "claims": claim_rows(on_s, on_p)}
 
 

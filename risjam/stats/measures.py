@@ -26,6 +26,18 @@ T_NOMINAL = 30.0
 
 
 METRICS = ("mean_rate", "final_distance", "reached")
+SEED_KEY = ("algo", "n_elements", "seed")
+
+
+def of_seeds(df: pd.DataFrame, keys) -> np.ndarray:
+    """Whether each row's (algo, n_elements, seed) is among ``keys``: a frame with those columns, or (algo, n,
+    seed) tuples.  Selects one tree's runs on another's seeds, or a system's first run apart from added seeds."""
+    cols = list(SEED_KEY)
+    if isinstance(keys, pd.DataFrame):
+        keys = keys[cols].astype({"n_elements": int, "seed": int}).drop_duplicates().itertuples(index=False)
+    want = {(str(a), int(n), int(s)) for a, n, s in keys}
+    have = pd.MultiIndex.from_frame(df[cols].astype({"n_elements": int, "seed": int}))
+    return np.asarray(have.isin(list(want)), dtype=bool)
 
 
 @dataclass

@@ -306,10 +306,9 @@ def ris_gain_markdown(results: str | Path, duration_s: float = 30.0) -> str:
 
 def collapse_diagnosis_of(results: str | Path) -> pd.DataFrame | None:
     """``collapse_diagnosis.csv`` (``risjam.protocol.collapse``; None when absent)."""
-    from risjam.storage.schema import COLLAPSE_DIAGNOSIS, has_table, read_table
+    from risjam.storage.schema import COLLAPSE_DIAGNOSIS, read_optional
 
-    path = Path(results) / "collapse_diagnosis.csv"
-    return read_table(path, COLLAPSE_DIAGNOSIS) if has_table(path) else None
+    return read_optional(Path(results) / "collapse_diagnosis.csv", COLLAPSE_DIAGNOSIS)
 
 
 def collapse_markdown(df: pd.DataFrame | None, diagnosis: pd.DataFrame | None = None) -> str:

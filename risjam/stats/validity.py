@@ -29,7 +29,7 @@ from risjam.stats.claims import Claim, claims_for, evaluate_claims
 from risjam.stats.measures import PLANNER_SYSTEM, SystemScores, optimality_gap, system_scores
 from risjam.stats.statistics import (N_BOOT, at_duration, common_episodes, difference, episode_counts, episode_term,
                                      is_learned, outcome_cube, system_label)
-from risjam.storage.schema import BEYOND_VALIDITY, FINDINGS_VALIDITY, VALIDITY_CLAIMS, has_table, read_table
+from risjam.storage.schema import BEYOND_VALIDITY, FINDINGS_VALIDITY, VALIDITY_CLAIMS, read_optional
 
 ALL = "all"
 PLANNER = "baseline3"
@@ -162,5 +162,4 @@ def validity_claims(validity: pd.DataFrame, claims: pd.DataFrame, conv: pd.DataF
 
 def read_validity(results: str | Path) -> pd.DataFrame | None:
     """``<results>/beyond_validity.csv`` (or .csv.gz), None when the experiment was not run."""
-    path = Path(results) / f"{BEYOND_VALIDITY.name}.csv"
-    return read_table(path, BEYOND_VALIDITY) if has_table(path) else None
+    return read_optional(Path(results) / f"{BEYOND_VALIDITY.name}.csv", BEYOND_VALIDITY)

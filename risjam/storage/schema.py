@@ -297,6 +297,11 @@ def read_table(path: str | os.PathLike, table: Table, jammer: tuple[float, float
     return validate(df, table, where=str(path))
 
 
+def read_optional(path: str | os.PathLike, table: Table) -> pd.DataFrame | None:
+    """:func:`read_table`, or None when the table is absent (an experiment not run); a corrupt one still raises."""
+    return read_table(path, table) if has_table(path) else None
+
+
 def write_table(df: pd.DataFrame, path: str | os.PathLike, table: Table, compress: bool | None = None) -> Path:
     """Validate and write atomically (temp file in the same directory, then ``os.replace``); return the file written.
 
