@@ -18,7 +18,7 @@ from test_gather import fake_run
 from risjam.errors import RisjamError
 from risjam.stats import envelope as E
 from risjam.storage import gather as G
-from risjam.storage.schema import (COLLAPSE, COLLAPSE_DIAGNOSIS, ENVELOPE_CLAIMS, ENVELOPE_SYSTEMS, TEST_EPISODES, TRAIN, has_table, read_table,
+from risjam.storage.schema import (COLLAPSE, COLLAPSE_DIAGNOSIS, ENVELOPE_CLAIMS, ENVELOPE_SYSTEMS, TEST_EPISODES, TEST_STEPS, TRAIN, has_table, read_table,
                                    write_table)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,6 +37,10 @@ def _tree(root: Path, seeds, rule: str, shift: float) -> Path:
         eps["mean_rate"] += per_seed * eps.seed + (shift if algo == "td3" else 0.0)
         eps["final_distance"] += 7.0 * eps.seed * (algo == "td3")
         write_table(eps, run / "test" / "episodes.csv", TEST_EPISODES)
+        steps = read_table(run / "test" / "steps.csv", TEST_STEPS)  # the flights behind the returns, likewise
+        steps["rate"] += per_seed * steps.seed + (shift if algo == "td3" else 0.0)
+        steps["distance_to_goal"] += 3.0 * steps.seed * (algo == "td3")
+        write_table(steps, run / "test" / "steps.csv", TEST_STEPS)
         (run / "test" / "DONE").write_text("")
     G.write_index(root, G.gather([root / "runs"]))
     return root
@@ -99,6 +103,42 @@ def test_claims_are_those_of_the_committed_tree_cut_to_the_project_seeds(trees, 
     assert (got.moved == (got.verdict_scale != got.verdict_project)).all()
     assert got.loc["ris-rate-td3-20-30", "diff_project"] - got.loc["ris-rate-td3-20-30", "diff_scale"] == \
         pytest.approx(0.5)
+
+
+def _loop_return(tree: Path, algo: str, seed: int, gamma: float) -> float:
+    """Σ_t γ^(t-1) (R_t + ζ (d_(t-1) - d_t)) from q_0 by a plain loop over one seed's nominal flights at T = 30 s,
+    averaged over its episodes (eq-reward; d_0 and ζ from the run's scenario)."""
+    from risjam.scenario import scenario_from_record
+
+    run = next(r for r in G.indexed_runs(tree) if r.config["algo"] == algo)
+    sc = scenario_from_record(run.config["scenario"])
+    steps = G.gathered_table(tree, "test_steps")
+    at = steps[(steps.algo == algo) & (steps.seed == seed) & np.isclose(steps.duration_s, 30.0) & steps.nominal]
+    out = []
+    for _, flight in at.groupby("episode"):
+        d_prev, total = float(np.linalg.norm(sc.q_start - sc.q_goal)), 0.0
+        for k, row in enumerate(flight.sort_values("t").itertuples()):
+            total += gamma ** k * (row.rate + sc.zeta * (d_prev - row.distance_to_goal))
+            d_prev = row.distance_to_goal
+        out.append(total)
+    return float(np.mean(out))
+
+
+def test_a_learners_return_compares_the_same_seeds_by_welch(trees):
+    """The return rows equal scipy's Welch test on per-seed returns that a plain loop over the test steps of seeds
+    0-2 computes, at γ = 0.99 and 1.  Bugs caught: the committed tree's seeds 3-4 kept, the undiscounted return for
+    the discounted one."""
+    results, project = trees
+    df = E.compute(results)["systems"].set_index(["algo", "metric"])
+    for algo in ("td3", "baseline1"):
+        for metric, gamma in (("return", 0.99), ("return_undiscounted", 1.0)):
+            p, s = ([_loop_return(t, algo, k, gamma) for k in (0, 1, 2)] for t in (project, results))
+            r = df.loc[(algo, metric)]
+            np.testing.assert_allclose([r.project, r.scale], [np.mean(p), np.mean(s)], rtol=1e-9)
+            ci = stats.ttest_ind(p, s, equal_var=False).confidence_interval(0.95)
+            np.testing.assert_allclose([r.ci_lo, r.ci_hi], [ci.low, ci.high], rtol=1e-9, atol=1e-9)
+    assert df.loc[("td3", "return"), "diff"] != pytest.approx(df.loc[("td3", "return_undiscounted"), "diff"])
+    assert df.loc[("baseline1", "return"), "diff"] == pytest.approx(0.0, abs=1e-9)  # the same flights in both trees
 
 
 def test_collapsed_seeds_are_counted_on_the_same_seeds(trees):

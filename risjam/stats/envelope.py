@@ -13,7 +13,9 @@ seeds and five retrained ones is compared on seeds 0-4.
   under each rule and project − scale by the claims' rule (``statistics.decide``): for a learned system Welch's t CI
   over per-seed means (the two trees are independent trainings, so the contrast is unpaired); for a planner or a
   reference, which has no training, the paired episode bootstrap over the same test episodes (the rule should not
-  change a feasible flight).  And the collapsed seeds of a learned system under each rule by the two collapse
+  change a feasible flight).  For a learned system also its own objective, the return of the paper's eq-reward from
+  q_0 at γ = 0.99 and undiscounted (``risjam.stats.returns`` on each tree's test steps; Welch over per-seed
+  returns), and the collapsed seeds under each rule by the two collapse
   rules: frozen flights (``collapse.csv``, the test-time rule) and saturated actors (``collapse_diagnosis.csv``'s
   ``accel_saturation`` >= ``COLLAPSE_SATURATION``; NaN where a tree was not diagnosed).
 * ``envelope_claims``: every claim both trees can decide (the project tree's systems only), by the same rule on
@@ -39,6 +41,8 @@ from risjam.stats.statistics import COLLAPSE_SATURATION, N_BOOT, decide, system_
 PROJECT_DIR = "project"  # <results>/project: the systems retrained under envelope_rule = "project"
 DURATION_S = 30.0  # the training mission's T, at which the systems are compared
 METRICS = ("mean_rate", "final_distance", "reached")  # Welch-compared per-seed test metrics
+RETURN_METRICS = {"return": 0.99, "return_undiscounted": 1.0}  # a learner's own objective: eq-reward's return from q_0
+# (risjam.stats.returns, the paper's reward) at the paper's γ and undiscounted, per seed; Welch-compared
 COUNTS = ("frozen_seeds", "saturated_seeds")  # collapsed seeds under each rule (no CI: counts)
 WORDS = ("Higher", "Lower", "Inconclusive")  # project − scale: its CI above 0, below 0, straddling it
 
@@ -60,11 +64,28 @@ def _count(df: pd.DataFrame | None, algo: str, n: int, seeds: Sequence[int], fla
     return float(flag[sel].sum())
 
 
-def system_rows(scale: dict, project: dict, collapse: tuple, diagnosis: tuple,
+def _return_term(df: pd.DataFrame | None, sc, gamma: float, duration_s: float):
+    """A learned system's per-seed return of the paper's reward at ``gamma`` (a ``RETURNS`` frame) as a Welch term
+    over ``sc``'s seeds (None without ``df`` or some seed's row).  Its replicates repeat the point: only Welch's CI,
+    over seeds, decides a learned contrast."""
+    from risjam.stats.statistics import Term
+
+    if df is None:
+        return None
+    sel = df[(df.algo == sc.algo) & (df.n_elements == sc.n_elements) & (df.reward == "paper")
+             & np.isclose(df.gamma, gamma) & np.isclose(df.duration_s, duration_s)].set_index("seed")
+    seeds = [int(x) for x in sc.seeds]
+    if not set(seeds) <= set(sel.index):
+        return None
+    v = sel.loc[seeds, "episode_return"].to_numpy(float)
+    return Term(sc.system, 1.0, v, np.tile(v, (sc.replicates["mean_rate"].shape[0], 1)), True)
+
+
+def system_rows(scale: dict, project: dict, collapse: tuple, diagnosis: tuple, returns: tuple = (None, None),
                 duration_s: float = DURATION_S) -> pd.DataFrame:
     """The ``ENVELOPE_SYSTEMS`` rows: ``scale`` / ``project`` are ``measures.system_scores`` of the two trees on the
-    same seeds; ``collapse`` / ``diagnosis`` the (scale, project) ``collapse.csv`` / ``collapse_diagnosis.csv``
-    frames (None where absent)."""
+    same seeds; ``collapse`` / ``diagnosis`` / ``returns`` the (scale, project) ``collapse.csv`` /
+    ``collapse_diagnosis.csv`` / ``RETURNS`` frames (None where absent)."""
     from risjam.stats.measures import test_term
 
     rows = []
@@ -83,6 +104,14 @@ def system_rows(scale: dict, project: dict, collapse: tuple, diagnosis: tuple,
                          "verdict": d["verdict"]})
         if not p.learned:
             continue
+        for m, gamma in RETURN_METRICS.items():
+            b, a = (_return_term(df, sc, gamma, duration_s) for df, sc in zip(returns, (s, p)))
+            if a is None or b is None:
+                continue
+            d = decide([a], [b], +1, f"envelope-{name}-{m}", WORDS)
+            rows.append({**base, "metric": m, "scale": float(b.point.mean()), "project": float(a.point.mean()),
+                         "diff": d["diff"], "ci_lo": d["ci_lo"], "ci_hi": d["ci_hi"], "p_value": d["p_value"],
+                         "verdict": d["verdict"]})
         seeds = [int(x) for x in p.seeds]
         flags = [(c, None if c is None else c.collapsed.astype(bool)) for c in collapse]
         sats = [(g, None if g is None else g.accel_saturation >= COLLAPSE_SATURATION) for g in diagnosis]
@@ -120,6 +149,7 @@ def compute(results: str | Path, project: str | Path | None = None, n_boot: int 
     """Both tables for ``results`` (the committed tree, ``scale``) against ``project`` (default
     ``results/project``).  A project tree without a gathered test, or one not made under ``"project"``, is a
     RisjamError (the comparison would be of nothing, or of the wrong thing)."""
+    from risjam.stats import returns
     from risjam.stats.claims import claims_for, evaluate_claims
     from risjam.stats.measures import convergence_table, read_results, system_scores
     from risjam.storage.gather import indexed_runs
@@ -144,7 +174,9 @@ def compute(results: str | Path, project: str | Path | None = None, n_boot: int 
     on_s, _ = evaluate_claims(claims, scores_s, convergence_table(train_s))
     collapse = tuple(read_optional(d / "collapse.csv", COLLAPSE) for d in (results, project))
     diagnosis = tuple(read_optional(d / "collapse_diagnosis.csv", COLLAPSE_DIAGNOSIS) for d in (results, project))
-    return {"systems": system_rows(scores_s, scores_p, collapse, diagnosis), "claims": claim_rows(on_s, on_p)}
+    ret_p = returns.compute(project)
+    ret = (same_seeds(returns.compute(results), ret_p), ret_p)
+    return {"systems": system_rows(scores_s, scores_p, collapse, diagnosis, ret), "claims": claim_rows(on_s, on_p)}
 
 
 def write(results: str | Path, project: str | Path | None = None) -> list[Path]:
@@ -181,10 +213,17 @@ def envelope_markdown(results: str | Path) -> str:
             p = f", p = {r.p_value:.2g}" if np.isfinite(r.p_value) else ""
             cells += [f"{number(r.scale)} → {number(r.project)}",
                       f"{number(r['diff'])} {interval(r.ci_lo, r.ci_hi)}{p}, {r.verdict}"]
+        if "return" in m.index:  # a learner's own objective
+            r = m.loc["return"]
+            cells += [f"{r.scale:.0f} → {r.project:.0f}",
+                      f"{r['diff']:+.0f} [{r.ci_lo:+.0f}, {r.ci_hi:+.0f}], {r.verdict}"]
+        else:
+            cells += ["–", "–"]
         cells += [_count_cell(m.loc[k]) if k in m.index else "–" for k in COUNTS]  # none without a learner
         rows.append(cells)
     head = ["system", "seeds", "rate, scale → project", "project − scale (95 % CI)", "final distance (m)",
-            "project − scale", "reached", "project − scale", "frozen seeds", "saturated seeds"]
+            "project − scale", "reached", "project − scale", "return (γ = 0.99)", "project − scale",
+            "frozen seeds", "saturated seeds"]
     moved = int(claims.moved.sum())
     crow = [[r.claim_id, r.system_a, r.system_b, f"{r.metric}, {r.duration}", f"{r.seeds_a}/{r.seeds_b}",
              number(r.diff_scale), r.verdict_scale, number(r.diff_project),
@@ -194,7 +233,8 @@ def envelope_markdown(results: str | Path) -> str:
             "Each system below trained and tested anew on the paper's schedule with `--set envelope_rule=project`, "
             "against the committed runs (\"scale\") on the same seeds (envelope_systems.csv, envelope_claims.csv; "
             f"T = {DURATION_S:g} s, nominal jammer). The CI is Welch's t over per-seed means for a learned system and the "
-            "paired episode bootstrap for a planner or a reference (no training: flown again). Frozen seeds: collapse.csv's rule; saturated seeds: the final "
+            "paired episode bootstrap for a planner or a reference (no training: flown again). Return: a learner's own "
+            "objective, the discounted return of eq-reward from q_0 (returns.csv's paper row at γ = 0.99). Frozen seeds: collapse.csv's rule; saturated seeds: the final "
             f"actor's acceleration saturation ≥ {COLLAPSE_SATURATION:g} (collapse_diagnosis.csv; – where a tree was "
             "not diagnosed).\n\n" + table(head, rows)
             + f"\n\nThe claims both trees decide: {moved} of {len(claims)} verdicts moved (in bold).\n\n"
