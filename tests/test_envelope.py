@@ -105,14 +105,18 @@ def test_claims_are_those_of_the_committed_tree_cut_to_the_project_seeds(trees, 
         pytest.approx(0.5)
 
 
-def _loop_return(tree: Path, algo: str, seed: int, gamma: float) -> float:
+def _loop_return(tree: Path, algo: str, seed: int, gamma: float, run_dir: Path | None = None) -> float:
     """Σ_t γ^(t-1) (R_t + ζ (d_(t-1) - d_t)) from q_0 by a plain loop over one seed's nominal flights at T = 30 s,
-    averaged over its episodes (eq-reward; d_0 and ζ from the run's scenario)."""
+    averaged over its episodes (eq-reward; d_0 and ζ from the run's scenario); ``run_dir``: a run outside the index."""
     from risjam.scenario import scenario_from_record
 
-    run = next(r for r in G.indexed_runs(tree) if r.config["algo"] == algo)
-    sc = scenario_from_record(run.config["scenario"])
-    steps = G.gathered_table(tree, "test_steps")
+    if run_dir is None:
+        config = next(r for r in G.indexed_runs(tree) if r.config["algo"] == algo).config
+        steps = G.gathered_table(tree, "test_steps")
+    else:
+        config = json.loads((run_dir / "config.json").read_text())
+        steps = read_table(run_dir / "test" / "steps.csv", TEST_STEPS)
+    sc = scenario_from_record(config["scenario"])
     at = steps[(steps.algo == algo) & (steps.seed == seed) & np.isclose(steps.duration_s, 30.0) & steps.nominal]
     out = []
     for _, flight in at.groupby("episode"):
@@ -139,6 +143,40 @@ def test_a_learners_return_compares_the_same_seeds_by_welch(trees):
             np.testing.assert_allclose([r.ci_lo, r.ci_hi], [ci.low, ci.high], rtol=1e-9, atol=1e-9)
     assert df.loc[("td3", "return"), "diff"] != pytest.approx(df.loc[("td3", "return_undiscounted"), "diff"])
     assert df.loc[("baseline1", "return"), "diff"] == pytest.approx(0.0, abs=1e-9)  # the same flights in both trees
+
+
+def test_the_learner_gap_divides_by_the_committed_plans(trees, tmp_path):
+    """rate_gap / return_gap are the per-seed rate and return (plain loop) over the return-optimal plan's, on seeds
+    0-2 of each tree, with Welch's CI scaled alike; reward_share is log(reward gap) / log(reward gap x rate gap).
+    No plan run: no gap rows.  Bugs caught: the rate-optimal plan's rate as the divisor, the learner's
+    share reported as the reward's."""
+    from risjam.stats.gap_split import RATE_PLAN, RETURN_PLAN
+
+    results, project = trees
+    assert E.gap_plans(results) is None
+    assert not E.compute(results)["systems"].metric.isin(["rate_gap", "return_gap", "reward_share"]).any()
+    plans = {}
+    for where, rate in ((RATE_PLAN, 3.0), (RETURN_PLAN, 1.5)):
+        run = fake_run(tmp_path / where, "baseline3", 20)
+        eps = read_table(run / "test" / "episodes.csv", TEST_EPISODES)
+        write_table(eps.assign(mean_rate=rate), run / "test" / "episodes.csv", TEST_EPISODES)
+        shutil.move(run, results / where)
+        plans[where] = results / where
+    ret_plan = _loop_return(results, "baseline3", 0, 0.99, plans[RETURN_PLAN])
+    df = E.compute(results)["systems"].set_index(["algo", "metric"])
+    for algo in ("td3", "baseline1"):
+        rate = {t: _seed_means(t, algo, "mean_rate", (0, 1, 2)) / 1.5 for t in (results, project)}
+        ret = {t: np.array([_loop_return(t, algo, k, 0.99) for k in (0, 1, 2)]) / ret_plan for t in (results, project)}
+        for metric, v in (("rate_gap", rate), ("return_gap", ret)):
+            r = df.loc[(algo, metric)]
+            np.testing.assert_allclose([r.scale, r.project], [v[results].mean(), v[project].mean()], rtol=1e-9)
+            ci = stats.ttest_ind(v[project], v[results], equal_var=False).confidence_interval(0.95)
+            np.testing.assert_allclose([r.ci_lo, r.ci_hi], [ci.low, ci.high], rtol=1e-9, atol=1e-12)
+        share = df.loc[(algo, "reward_share")]
+        for col, t in (("scale", results), ("project", project)):
+            assert share[col] == pytest.approx(np.log(0.5) / np.log(0.5 * rate[t].mean()), rel=1e-12)
+    assert ("baseline3", "rate_gap") not in df.index  # a plan has no learner gap
+    assert "The learner gap under each rule" in (E.write(results), E.envelope_markdown(results))[1]
 
 
 def test_collapsed_seeds_are_counted_on_the_same_seeds(trees):

@@ -15,7 +15,9 @@ seeds and five retrained ones is compared on seeds 0-4.
   reference, which has no training, the paired episode bootstrap over the same test episodes (the rule should not
   change a feasible flight).  For a learned system also its own objective, the return of the paper's eq-reward from
   q_0 at γ = 0.99 and undiscounted (``risjam.stats.returns`` on each tree's test steps; Welch over per-seed
-  returns), and the collapsed seeds under each rule by the two collapse
+  returns); its learner gap (``risjam.stats.gap_split``: its rate and return over the committed return-optimal
+  plan's, which the rule does not move) and the paper reward's share of its log distance to the rate-optimal plan;
+  and the collapsed seeds under each rule by the two collapse
   rules: frozen flights (``collapse.csv``, the test-time rule) and saturated actors (``collapse_diagnosis.csv``'s
   ``accel_saturation`` >= ``COLLAPSE_SATURATION``; NaN where a tree was not diagnosed).
 * ``envelope_claims``: every claim both trees can decide (the project tree's systems only), by the same rule on
@@ -43,6 +45,9 @@ DURATION_S = 30.0  # the training mission's T, at which the systems are compared
 METRICS = ("mean_rate", "final_distance", "reached")  # Welch-compared per-seed test metrics
 RETURN_METRICS = {"return": 0.99, "return_undiscounted": 1.0}  # a learner's own objective: eq-reward's return from q_0
 # (risjam.stats.returns, the paper's reward) at the paper's γ and undiscounted, per seed; Welch-compared
+GAPS = {"rate_gap": ("mean_rate", "return_plan_rate"), "return_gap": ("return", "return_plan_return")}
+# the learner gap of risjam.stats.gap_split (a learner's rate and return over the return-optimal plan's) under each
+# rule, on the same seeds; and reward_share, the paper reward's share of the log distance to the rate-optimal plan
 COUNTS = ("frozen_seeds", "saturated_seeds")  # collapsed seeds under each rule (no CI: counts)
 WORDS = ("Higher", "Lower", "Inconclusive")  # project − scale: its CI above 0, below 0, straddling it
 
@@ -81,11 +86,35 @@ def _return_term(df: pd.DataFrame | None, sc, gamma: float, duration_s: float):
     return Term(sc.system, 1.0, v, np.tile(v, (sc.replicates["mean_rate"].shape[0], 1)), True)
 
 
+def reward_share(reward_gap: float, rate_gap: float) -> float:
+    """The paper reward's share of the log distance between a learner and the rate-optimal plan:
+    log(reward gap) / log(reward gap x rate gap), as in the REPORT's gap-split section (1 - it is the learner's)."""
+    return float(np.log(reward_gap) / np.log(reward_gap * rate_gap))
+
+
+def _gap_rows(by_metric: dict[str, dict], plans: dict[str, float]) -> list[dict]:
+    """The learner-gap rows of one learned system from its ``mean_rate`` and ``return`` rows: each divided by the
+    return-optimal plan's value (a constant, so Welch's CI and p scale with it), and the reward's share."""
+    out = []
+    for m, (base, plan) in GAPS.items():
+        if base not in by_metric:
+            continue
+        r, c = by_metric[base], plans[plan]
+        out.append({**r, "metric": m, **{k: r[k] / c for k in ("scale", "project", "diff", "ci_lo", "ci_hi")}})
+    if out and out[0]["metric"] == "rate_gap":
+        rg = plans["return_plan_rate"] / plans["rate_plan_rate"]
+        share = {k: reward_share(rg, out[0][k]) for k in ("scale", "project")}
+        out.append({**out[0], "metric": "reward_share", **share, "diff": share["project"] - share["scale"],
+                    "ci_lo": np.nan, "ci_hi": np.nan, "p_value": np.nan, "verdict": "none"})
+    return out
+
+
 def system_rows(scale: dict, project: dict, collapse: tuple, diagnosis: tuple, returns: tuple = (None, None),
-                duration_s: float = DURATION_S) -> pd.DataFrame:
+                plans: dict[str, float] | None = None, duration_s: float = DURATION_S) -> pd.DataFrame:
     """The ``ENVELOPE_SYSTEMS`` rows: ``scale`` / ``project`` are ``measures.system_scores`` of the two trees on the
     same seeds; ``collapse`` / ``diagnosis`` / ``returns`` the (scale, project) ``collapse.csv`` /
-    ``collapse_diagnosis.csv`` / ``RETURNS`` frames (None where absent)."""
+    ``collapse_diagnosis.csv`` / ``RETURNS`` frames (None where absent); ``plans`` the two plans' numbers of the gap
+    split (``rate_plan_rate``, ``return_plan_rate``, ``return_plan_return``; None: no gap rows)."""
     from risjam.stats.measures import test_term
 
     rows = []
@@ -96,22 +125,25 @@ def system_rows(scale: dict, project: dict, collapse: tuple, diagnosis: tuple, r
         if not (np.isclose(p.durations, duration_s).any() and np.isclose(s.durations, duration_s).any()):
             continue
         base = {"algo": p.algo, "n_elements": p.n_elements, "duration_s": duration_s, "seeds": int(p.seeds.size)}
-        for m in METRICS:
-            a, b = test_term(p, m, duration_s, [duration_s]), test_term(s, m, duration_s, [duration_s])
+
+        def contrast(m: str, a, b) -> dict:
             d = decide([a], [b], +1, f"envelope-{name}-{m}", WORDS)
-            rows.append({**base, "metric": m, "scale": float(b.point.mean()), "project": float(a.point.mean()),
-                         "diff": d["diff"], "ci_lo": d["ci_lo"], "ci_hi": d["ci_hi"], "p_value": d["p_value"],
-                         "verdict": d["verdict"]})
+            return {**base, "metric": m, "scale": float(b.point.mean()), "project": float(a.point.mean()),
+                    "diff": d["diff"], "ci_lo": d["ci_lo"], "ci_hi": d["ci_hi"], "p_value": d["p_value"],
+                    "verdict": d["verdict"]}
+
+        mine = {m: contrast(m, test_term(p, m, duration_s, [duration_s]), test_term(s, m, duration_s, [duration_s]))
+                for m in METRICS}
+        if p.learned:
+            for m, gamma in RETURN_METRICS.items():
+                b, a = (_return_term(df, sc, gamma, duration_s) for df, sc in zip(returns, (s, p)))
+                if a is not None and b is not None:
+                    mine[m] = contrast(m, a, b)
+        rows += mine.values()
         if not p.learned:
             continue
-        for m, gamma in RETURN_METRICS.items():
-            b, a = (_return_term(df, sc, gamma, duration_s) for df, sc in zip(returns, (s, p)))
-            if a is None or b is None:
-                continue
-            d = decide([a], [b], +1, f"envelope-{name}-{m}", WORDS)
-            rows.append({**base, "metric": m, "scale": float(b.point.mean()), "project": float(a.point.mean()),
-                         "diff": d["diff"], "ci_lo": d["ci_lo"], "ci_hi": d["ci_hi"], "p_value": d["p_value"],
-                         "verdict": d["verdict"]})
+        if plans is not None:
+            rows += _gap_rows(mine, plans)
         seeds = [int(x) for x in p.seeds]
         flags = [(c, None if c is None else c.collapsed.astype(bool)) for c in collapse]
         sats = [(g, None if g is None else g.accel_saturation >= COLLAPSE_SATURATION) for g in diagnosis]
@@ -176,7 +208,20 @@ def compute(results: str | Path, project: str | Path | None = None, n_boot: int 
     diagnosis = tuple(read_optional(d / "collapse_diagnosis.csv", COLLAPSE_DIAGNOSIS) for d in (results, project))
     ret_p = returns.compute(project)
     ret = (same_seeds(returns.compute(results), ret_p), ret_p)
-    return {"systems": system_rows(scores_s, scores_p, collapse, diagnosis, ret), "claims": claim_rows(on_s, on_p)}
+    rows = system_rows(scores_s, scores_p, collapse, diagnosis, ret, gap_plans(results))
+    return {"systems": rows, "claims": claim_rows(on_s, on_p)}
+
+
+def gap_plans(results: Path, duration_s: float = DURATION_S) -> dict[str, float] | None:
+    """The committed rate- and return-optimal plans' numbers of the gap split (``risjam.stats.gap_split``; the
+    planner keeps (1e)-(1f), so the envelope rule moves neither plan); None when either plan run is absent."""
+    from risjam.stats.gap_split import RATE_PLAN, RETURN_PLAN, plan_tables
+
+    if not ((results / RATE_PLAN).is_dir() and (results / RETURN_PLAN).is_dir()):
+        return None
+    rate_rate, _, _ = plan_tables(results / RATE_PLAN, duration_s)
+    ret_rate, ret_return, _ = plan_tables(results / RETURN_PLAN, duration_s)
+    return {"rate_plan_rate": rate_rate, "return_plan_rate": ret_rate, "return_plan_return": ret_return}
 
 
 def write(results: str | Path, project: str | Path | None = None) -> list[Path]:
@@ -224,6 +269,27 @@ def envelope_markdown(results: str | Path) -> str:
     head = ["system", "seeds", "rate, scale → project", "project − scale (95 % CI)", "final distance (m)",
             "project − scale", "reached", "project − scale", "return (γ = 0.99)", "project − scale",
             "frozen seeds", "saturated seeds"]
+    gaps = []
+    for (algo, n), g in sysd.groupby(["algo", "n_elements"], sort=False):
+        m = g.set_index("metric")
+        if "rate_gap" not in m.index:
+            continue
+        cells = [system_label(algo, n), int(m.seeds.iloc[0])]
+        for k in ("rate_gap", "return_gap"):
+            r = m.loc[k] if k in m.index else None
+            cells += ["–", "–"] if r is None else [
+                f"{number(r.scale)} → {number(r.project)}",
+                f"{number(r['diff'])} {interval(r.ci_lo, r.ci_hi)}, {r.verdict}"]
+        r = m.loc["reward_share"]
+        cells.append(f"{100 * r.scale:.0f} % → {100 * r.project:.0f} %")
+        gaps.append(cells)
+    gap_text = "" if not gaps else (
+        "\n\nThe learner gap under each rule (section \"The paper's reward or our learner?\"; the committed plans, "
+        "which keep (1e)–(1f) under both rules): a learner's rate and return over the return-optimal plan's, on the "
+        "same seeds, and the paper reward's share of the log distance to the rate-optimal plan, log(reward gap) / "
+        "log(reward gap × rate gap).\n\n"
+        + table(["system", "seeds", "rate / return plan's", "project − scale (95 % CI)", "return / return plan's",
+                 "project − scale", "reward's share, scale → project"], gaps))
     moved = int(claims.moved.sum())
     crow = [[r.claim_id, r.system_a, r.system_b, f"{r.metric}, {r.duration}", f"{r.seeds_a}/{r.seeds_b}",
              number(r.diff_scale), r.verdict_scale, number(r.diff_project),
@@ -236,7 +302,7 @@ def envelope_markdown(results: str | Path) -> str:
             "paired episode bootstrap for a planner or a reference (no training: flown again). Return: a learner's own "
             "objective, the discounted return of eq-reward from q_0 (returns.csv's paper row at γ = 0.99). Frozen seeds: collapse.csv's rule; saturated seeds: the final "
             f"actor's acceleration saturation ≥ {COLLAPSE_SATURATION:g} (collapse_diagnosis.csv; – where a tree was "
-            "not diagnosed).\n\n" + table(head, rows)
+            "not diagnosed).\n\n" + table(head, rows) + gap_text
             + f"\n\nThe claims both trees decide: {moved} of {len(claims)} verdicts moved (in bold).\n\n"
             + table(["claim", "A", "B", "metric", "seeds A/B", "A − B, scale", "verdict", "A − B, project",
                      "95 % CI", "verdict"], crow) + "\n")

@@ -120,7 +120,7 @@ def gap_flights(steps: dict[str, pd.DataFrame], duration_s: float = 30.0) -> pd.
     return validate(pd.concat(parts, ignore_index=True), GAP_FLIGHTS, where="gap flights")
 
 
-def _plan_tables(run_dir: Path, duration_s: float) -> tuple[float, float, pd.DataFrame]:
+def plan_tables(run_dir: Path, duration_s: float) -> tuple[float, float, pd.DataFrame]:
     """(mean rate, return, test_steps) of a plan's run directory."""
     runs = [r for r in gather([run_dir]) if r.test_dir is not None]
     if not runs:
@@ -139,8 +139,8 @@ def compute(results: str | Path, duration_s: float = 30.0, rate_plan: str | Path
     results = Path(results)
     rate_dir = Path(rate_plan) if rate_plan is not None else results / RATE_PLAN
     return_dir = Path(return_plan) if return_plan is not None else results / RETURN_PLAN
-    rate_r, rate_ret, rate_steps = _plan_tables(rate_dir, duration_s)
-    ret_r, ret_ret, ret_steps = _plan_tables(return_dir, duration_s)
+    rate_r, rate_ret, rate_steps = plan_tables(rate_dir, duration_s)
+    ret_r, ret_ret, ret_steps = plan_tables(return_dir, duration_s)
     runs = indexed_runs(results)
     runs = [r for r in (gather([results]) if runs is None else runs) if r.test_dir is not None]
     episodes = tables(runs, names=("test_episodes",))["test_episodes"]
@@ -184,7 +184,7 @@ def compute_bounded(results: str | Path, duration_s: float = 30.0, return_plan: 
     rate_plan_rate = max(plan_rate(g, duration_s, f"{model} rate-optimal plan ({plan})")
                          for plan, g in planner.groupby("plan", sort=True))
     learners = bv[(bv["plan"] == "committed") & bv["algo"].map(_learned)]
-    ret_r, ret_ret, _ = _plan_tables(Path(return_plan) if return_plan is not None else results / plan_dir,
+    ret_r, ret_ret, _ = plan_tables(Path(return_plan) if return_plan is not None else results / plan_dir,
                                      duration_s)
     return gap_split(None, learners, rate_plan_rate, ret_r,
                      float("nan"), ret_ret, duration_s, model=model)

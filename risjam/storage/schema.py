@@ -1053,7 +1053,9 @@ ENVELOPE_SYSTEMS = Table(
         "duration_s": "float64",  # the T compared (the training mission, 30 s), nominal jammer
         "seeds": "int64",  # the seeds both trees hold: the committed tree restricted to the project tree's
         "metric": "string",  # mean_rate | final_distance | reached (per-seed test means) | return |
-        # return_undiscounted (a learner's eq-reward return from q_0, γ = 0.99 and 1: risjam.stats.returns) | frozen_seeds |
+        # return_undiscounted (a learner's eq-reward return from q_0, γ = 0.99 and 1: risjam.stats.returns) |
+        # rate_gap | return_gap (mean_rate, return over the return-optimal plan's: gap_split's learner gap) |
+        # reward_share (log reward gap / log(reward gap x rate gap); no CI) | frozen_seeds |
         # saturated_seeds (collapsed seeds: collapse.csv's rule; collapse_diagnosis.csv's accel_saturation >= 0.5)
         "scale": "float64",  # the mean over seeds (a count for the *_seeds metrics) under "scale" (committed)
         "project": "float64",  # the same under "project"
