@@ -95,18 +95,19 @@ def reward_share(reward_gap: float, rate_gap: float) -> float:
 def _gap_rows(by_metric: dict[str, dict], plans: dict[str, float]) -> list[dict]:
     """The learner-gap rows of one learned system from its ``mean_rate`` and ``return`` rows: each divided by the
     return-optimal plan's value (a constant, so Welch's CI and p scale with it), and the reward's share."""
-    out = []
+    out = {}
     for m, (base, plan) in GAPS.items():
         if base not in by_metric:
             continue
         r, c = by_metric[base], plans[plan]
-        out.append({**r, "metric": m, **{k: r[k] / c for k in ("scale", "project", "diff", "ci_lo", "ci_hi")}})
-    if out and out[0]["metric"] == "rate_gap":
+        out[m] = {**r, "metric": m, **{k: r[k] / c for k in ("scale", "project", "diff", "ci_lo", "ci_hi")}}
+    if "rate_gap" in out:
         rg = plans["return_plan_rate"] / plans["rate_plan_rate"]
-        share = {k: reward_share(rg, out[0][k]) for k in ("scale", "project")}
-        out.append({**out[0], "metric": "reward_share", **share, "diff": share["project"] - share["scale"],
-                    "ci_lo": np.nan, "ci_hi": np.nan, "p_value": np.nan, "verdict": "none"})
-    return out
+        share = {k: reward_share(rg, out["rate_gap"][k]) for k in ("scale", "project")}
+        out["reward_share"] = {**out["rate_gap"], "metric": "reward_share", **share,
+                               "diff": share["project"] - share["scale"], "ci_lo": np.nan, "ci_hi": np.nan,
+                               "p_value": np.nan, "verdict": "none"}
+    return list(out.values())
 
 
 def system_rows(scale: dict, project: dict, collapse: tuple, diagnosis: tuple, returns: tuple = (None, None),
@@ -134,14 +135,14 @@ def system_rows(scale: dict, project: dict, collapse: tuple, diagnosis: tuple, r
 
         mine = {m: contrast(m, test_term(p, m, duration_s, [duration_s]), test_term(s, m, duration_s, [duration_s]))
                 for m in METRICS}
-        if p.learned:
-            for m, gamma in RETURN_METRICS.items():
-                b, a = (_return_term(df, sc, gamma, duration_s) for df, sc in zip(returns, (s, p)))
-                if a is not None and b is not None:
-                    mine[m] = contrast(m, a, b)
         rows += mine.values()
         if not p.learned:
             continue
+        for m, gamma in RETURN_METRICS.items():
+            b, a = (_return_term(df, sc, gamma, duration_s) for df, sc in zip(returns, (s, p)))
+            if a is not None and b is not None:
+                mine[m] = contrast(m, a, b)
+                rows.append(mine[m])
         if plans is not None:
             rows += _gap_rows(mine, plans)
         seeds = [int(x) for x in p.seeds]
@@ -249,7 +250,7 @@ def envelope_markdown(results: str | Path) -> str:
         return ""
     sysd = read_table(results / "envelope_systems.csv", ENVELOPE_SYSTEMS)
     claims = read_table(results / "envelope_claims.csv", ENVELOPE_CLAIMS)
-    rows = []
+    rows, gaps = [], []
     for (algo, n), g in sysd.groupby(["algo", "n_elements"], sort=False):
         m = g.set_index("metric")
         cells = [system_label(algo, n), int(m.seeds.iloc[0])]
@@ -266,23 +267,19 @@ def envelope_markdown(results: str | Path) -> str:
             cells += ["–", "–"]
         cells += [_count_cell(m.loc[k]) if k in m.index else "–" for k in COUNTS]  # none without a learner
         rows.append(cells)
+        if "rate_gap" in m.index:  # a learned system, with the plans of the gap split
+            cells = [system_label(algo, n), int(m.seeds.iloc[0])]
+            for k in ("rate_gap", "return_gap"):
+                r = m.loc[k] if k in m.index else None
+                cells += ["–", "–"] if r is None else [
+                    f"{number(r.scale)} → {number(r.project)}",
+                    f"{number(r['diff'])} {interval(r.ci_lo, r.ci_hi)}, {r.verdict}"]
+            r = m.loc["reward_share"]
+            cells.append(f"{100 * r.scale:.0f} % → {100 * r.project:.0f} %")
+            gaps.append(cells)
     head = ["system", "seeds", "rate, scale → project", "project − scale (95 % CI)", "final distance (m)",
             "project − scale", "reached", "project − scale", "return (γ = 0.99)", "project − scale",
             "frozen seeds", "saturated seeds"]
-    gaps = []
-    for (algo, n), g in sysd.groupby(["algo", "n_elements"], sort=False):
-        m = g.set_index("metric")
-        if "rate_gap" not in m.index:
-            continue
-        cells = [system_label(algo, n), int(m.seeds.iloc[0])]
-        for k in ("rate_gap", "return_gap"):
-            r = m.loc[k] if k in m.index else None
-            cells += ["–", "–"] if r is None else [
-                f"{number(r.scale)} → {number(r.project)}",
-                f"{number(r['diff'])} {interval(r.ci_lo, r.ci_hi)}, {r.verdict}"]
-        r = m.loc["reward_share"]
-        cells.append(f"{100 * r.scale:.0f} % → {100 * r.project:.0f} %")
-        gaps.append(cells)
     gap_text = "" if not gaps else (
         "\n\nThe learner gap under each rule (section \"The paper's reward or our learner?\"; the committed plans, "
         "which keep (1e)–(1f) under both rules): a learner's rate and return over the return-optimal plan's, on the "
