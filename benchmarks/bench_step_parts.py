@@ -19,6 +19,7 @@ to, with the products as fast as they are now.
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import os
 import sys
@@ -105,17 +106,18 @@ def main() -> None:
             run_episode(agent, sim, e, sc.n_steps, warm, st)
 
         noise = agent.draw_episode_noise(sc.n_steps)
-        k = iter(range(10**9))
+        slot = itertools.count()
 
-        def update():
-            i = next(k) % sc.n_steps
-            agent.update(noise["sample"][i], noise["target"][i] if "target" in noise else None)
+        def updates():  # one cycle of the policy delay: policy_delay critic updates, one actor update
+            for _ in range(cfg.policy_delay):
+                i = next(slot) % sc.n_steps
+                agent.update(noise["sample"][i], noise["target"][i] if "target" in noise else None)
 
-        calls = _record_gemms(lambda: [update() for _ in range(cfg.policy_delay)])
+        calls = _record_gemms(updates)
         step = upd = gemm = math.inf
         for _ in range(args.repeat):  # the three timings interleaved, best of the rounds each
             step = min(step, _best(episode, 1, 1) / sc.n_steps)
-            upd = min(upd, _best(lambda: [update() for _ in range(cfg.policy_delay)], 100, 1) / cfg.policy_delay)
+            upd = min(upd, _best(updates, 100, 1) / cfg.policy_delay)
             gemm = min(gemm, _best(lambda: [f(*a, **kw) for f, a, kw in calls], 100, 1) / cfg.policy_delay)
         per_call = [(_best(lambda: f(*a, **kw), 200, args.repeat), f, a, kw) for f, a, kw in calls] if args.by_call else []
     dense = gemm_rate()
