@@ -126,6 +126,29 @@ def test_diagnosis_reads_the_v_min_lock_and_agrees_with_the_flight(tmp_path):
     assert df.noise_kept[0] == pytest.approx(0.5, abs=0.05) and df.noise_kept[1] > 0.9  # half the noise clipped
 
 
+def test_a_seeds_diagnosis_does_not_depend_on_the_runs_beside_it(tmp_path):
+    """The same run diagnosed alone, and twice in one results directory (two copies listed one after the other):
+    every row is the same, the exploration draws included.  One stream shared over the runs in listing order would
+    give the second copy other draws, so adding a run to a tree would move the rows of every run listed after it."""
+    import json
+    import shutil
+
+    from risjam.protocol.collapse import diagnose
+
+    run = _constant_actor_run(tmp_path / "alone", {0: [-1.0, -1.0, -1.0], 1: [0.2, 0.2, 0.2]})
+    alone = diagnose(tmp_path / "alone").drop(columns="run")
+    both = tmp_path / "both"
+    for name in ("first", "second"):
+        shutil.copytree(run, both / "runs" / name)
+    (both / "gathered.json").write_text(json.dumps({"runs": [{"run": f"runs/{name}", "test": None}
+                                                             for name in ("first", "second")]}))
+    df = diagnose(both)
+    assert df.run.tolist() == ["runs/first"] * 2 + ["runs/second"] * 2
+    for name in ("first", "second"):
+        pd.testing.assert_frame_equal(df[df.run == f"runs/{name}"].drop(columns="run").reset_index(drop=True), alone)
+    assert 0.4 < alone.noise_kept[0] < 0.6  # the draws matter: seed 0's request sits on the bound
+
+
 def test_committed_diagnosis_explains_every_collapsed_seed():
     """On the committed table: every seed the collapse rule names sits on a bound with most slots dead and is
     saturated; no other seed is dead in half its slots; "project" would let the exploration move every one."""

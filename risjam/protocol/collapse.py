@@ -17,7 +17,9 @@ one noise-free episode side by side, the test protocol's first episode key, on t
 * :data:`NOISE_DRAWS` draws of the training's exploration noise (N(0, σ²) on the acceleration components, clipped to
   [-1, 1] as in training) on the same state: the share of draws that move the UAV under the run's own
   ``envelope_rule`` and under ``"project"``, and the share of the noise the clip leaves (1 inside the box, 1/2 for a
-  component at its bound: the noise pointing outwards is cut).
+  component at its bound: the noise pointing outwards is cut).  Each (system, training seed) draws from a stream
+  of its own (:func:`noise_stream`), so its row does not depend on which other runs, or which ensemble, it is
+  diagnosed with.
 
 One row per (run, system, seed): :data:`risjam.storage.schema.COLLAPSE_DIAGNOSIS`, written to
 ``collapse_diagnosis.csv`` of the results (or sweep) directory.
@@ -25,6 +27,7 @@ One row per (run, system, seed): :data:`risjam.storage.schema.COLLAPSE_DIAGNOSIS
 
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -57,7 +60,12 @@ def _bound_held(q: np.ndarray, v: np.ndarray, sc) -> np.ndarray:
     return out
 
 
-def diagnose_run(run_dir: Path, config: dict, rng: np.random.Generator) -> list[dict]:
+def noise_stream(seed: int, system: str, n_elements: int, training_seed: int) -> np.random.Generator:
+    """The exploration draws of one (system, training seed) under diagnosis seed ``seed``."""
+    return np.random.default_rng([seed, zlib.crc32(system.encode()), n_elements, training_seed])
+
+
+def diagnose_run(run_dir: Path, config: dict, seed: int = 0) -> list[dict]:
     """The diagnosis rows of one learned run (one per seed)."""
     from risjam.protocol.evaluate import TEST_STREAM
     from risjam.systems.td3 import TD3Config
@@ -73,6 +81,7 @@ def diagnose_run(run_dir: Path, config: dict, rng: np.random.Generator) -> list[
     sim = make_sim(algo, sc, clock=policy.clock)
     seeds = policy.seeds
     S, K = len(seeds), NOISE_DRAWS
+    streams = [noise_stream(seed, system_name(algo, sc.phase_bits), n, int(s)) for s in seeds]
     obs = sim.reset([(TEST_STREAM, 0)] * S)  # the test protocol's first episode key
     acc = {k: np.zeros(S) for k in ("acc_sat", "phase_sat", "dead", "live_own", "live_project", "kept", "speed")}
     locks = [[] for _ in range(S)]
@@ -88,7 +97,7 @@ def diagnose_run(run_dir: Path, config: dict, rng: np.random.Generator) -> list[
         held = _bound_held(q, v, sc)
         for i in np.flatnonzero(dead):
             locks[i].append(held[i] or "none")
-        eps = std * rng.standard_normal((S, K, 3))
+        eps = std * np.stack([g.standard_normal((K, 3)) for g in streams])
         noisy = np.clip(mu_a[:, None, :] + eps, -1.0, 1.0)
         rows_q, rows_v = np.repeat(q, K, axis=0), np.repeat(v, K, axis=0)
         for key, scen in (("live_own", sc), ("live_project", projected)):
@@ -101,9 +110,9 @@ def diagnose_run(run_dir: Path, config: dict, rng: np.random.Generator) -> list[
         np.minimum(min_z, res.position[:, 2], out=min_z)
     T = sc.n_steps
     rows = []
-    for i, seed in enumerate(seeds):
+    for i, s in enumerate(seeds):
         names, counts = np.unique(locks[i], return_counts=True) if locks[i] else (np.array(["none"]), [0])
-        rows.append({"algo": system_name(algo, sc.phase_bits), "n_elements": n, "seed": int(seed),
+        rows.append({"algo": system_name(algo, sc.phase_bits), "n_elements": n, "seed": int(s),
                      "duration_s": float(sc.horizon_s), "envelope_rule": sc.envelope_rule,
                      "accel_saturation": acc["acc_sat"][i] / T, "phase_saturation": acc["phase_sat"][i] / T,
                      "dead_share": acc["dead"][i] / T, "lock": str(names[int(np.argmax(counts))]),
@@ -125,9 +134,8 @@ def diagnose(results: str | Path, seed: int = 0) -> pd.DataFrame:
     learned = [r for r in runs if r.config.get("algo") in LEARNED and (r.path / "policy.pt").is_file()]
     if not learned:
         raise RisjamError(f"{results} holds no learned run with a policy.pt")
-    rng = np.random.default_rng(seed)
     rows = [{"run": r.path.relative_to(results).as_posix(), **row}
-            for r in learned for row in diagnose_run(r.path, r.config, rng)]
+            for r in learned for row in diagnose_run(r.path, r.config, seed)]
     df = pd.DataFrame(rows, columns=list(COLLAPSE_DIAGNOSIS.columns))
     return df.sort_values(["run", "algo", "n_elements", "seed"], kind="stable").reset_index(drop=True)
 
