@@ -18,8 +18,8 @@ one noise-free episode side by side, the test protocol's first episode key, on t
   [-1, 1] as in training) on the same state: the share of draws that move the UAV under the run's own
   ``envelope_rule`` and under ``"project"``, and the share of the noise the clip leaves (1 inside the box, 1/2 for a
   component at its bound: the noise pointing outwards is cut).  Each (system, training seed) draws from a stream
-  of its own (:func:`noise_stream`), so its row does not depend on which other runs, or which ensemble, it is
-  diagnosed with.
+  of its own (:func:`noise_stream`): its draws depend neither on the runs diagnosed beside it nor on the other
+  seeds of its ensemble.
 
 One row per (run, system, seed): :data:`risjam.storage.schema.COLLAPSE_DIAGNOSIS`, written to
 ``collapse_diagnosis.csv`` of the results (or sweep) directory.
