@@ -426,12 +426,30 @@ def test_add_seeds_refuses_what_is_not_more_seeds_and_leaves_the_index_as_it_was
     result = invoke("results", "add-seeds", str(root), str(run))
     one_line_error(result, needle)
     assert (root / G.INDEX).read_bytes() == before
+    if case == "other-test":  # it names the setting and gives the command that flies the listed run's protocol
+        want = G.ProtocolSettings.read(root / "runs" / "td3-N20" / "test")
+        assert "its test has durations_s [30] (not [" in result.output
+        assert f"run risjam test --run {run} {want.test_options()}" in result.output
     # and two new runs that overlap each other are refused together
     if case == "overlap":
         a, b = _more(root, (4, 5), sub="a"), _more(root, (5, 6), sub="b")
         with pytest.raises(RisjamError, match=r"seeds \[5\]"):
             G.add_seeds(root, [a, b])
         assert (root / G.INDEX).read_bytes() == before
+
+
+def test_the_suggested_test_command_flies_the_listed_protocol(tmp_path):
+    """``ProtocolSettings.test_options``, the fix add-seeds names, given to ``risjam test`` on a real run writes a
+    test with exactly those settings (two jammers, one T, a few episodes: every option it spells)."""
+    import shlex
+
+    from risjam.systems.training import golden_run
+
+    run = golden_run(tmp_path / "runs")
+    want = G.ProtocolSettings.of([30.0], 3, [[-25.0, -25.0], [10.0, -40.0]], 1)
+    result = invoke("test", "--run", str(run), *shlex.split(want.test_options()))
+    assert result.exit_code == 0, result.output
+    assert G.ProtocolSettings.read(G.pick_test(run, want, complete_only=True)) == want
 
 
 def test_beyond_experiments_other_than_validity_fly_each_systems_first_run(tmp_path):

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import dataclasses
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -69,11 +70,32 @@ class ProtocolSettings:
         except (OSError, ValueError, KeyError, TypeError):
             return None
 
+    def test_options(self) -> str:
+        """The ``risjam test`` options that fly these settings."""
+        durations = ",".join(f"{t:g}" for t in self.durations_s)
+        jammers = "".join(f" --jammer={x:g},{y:g}" for x, y in self.jammers)
+        return f"--durations {durations} --episodes {self.episodes} --trajectories {self.trajectory_episodes}{jammers}"
+
+    def difference(self, other: "ProtocolSettings") -> str:
+        """The first setting in which ``other`` differs from these, as "name other (not self)"; "" if none."""
+        for f in dataclasses.fields(self):
+            mine, theirs = getattr(self, f.name), getattr(other, f.name)
+            if mine != theirs:
+                return f"{f.name} {_plain(theirs)} (not {_plain(mine)})"
+        return ""
+
     def dir_name(self) -> str:
         """``test-<episodes>ep-<durations>T-<jammers>jam-<hash>``: readable, and unique for the full settings."""
         digest = hashlib.sha1(json.dumps([self.durations_s, self.episodes, self.jammers,
                                           self.trajectory_episodes]).encode()).hexdigest()[:6]
         return f"test-{self.episodes}ep-{len(self.durations_s)}T-{len(self.jammers)}jam-{digest}"
+
+
+def _plain(value: Any) -> str:
+    """A setting as it reads in an error: 30 not 30.0, nested sequences in brackets."""
+    if isinstance(value, (tuple, list)):
+        return "[" + ", ".join(_plain(v) for v in value) + "]"
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 @dataclass(frozen=True)
@@ -374,8 +396,11 @@ def add_seeds(results: str | os.PathLike, run_dirs: Sequence[str | os.PathLike],
         want = next((ProtocolSettings.read(r.test_dir) for r in same if r.test_dir is not None), None)
         test = pick_test(run_dir, want, complete_only=True)  # the run's test with its system's protocol settings
         if test is None:
-            raise RisjamError(f"{run_dir}: no complete test with the protocol settings of {same[0].path.name}'s "
-                              f"(e.g. its jammers: risjam test --run {run_dir} --jammer X,Y ...)")
+            own = [ProtocolSettings.read(d) for d in tests_of(run_dir) if (d / DONE).is_file()]
+            why = f": its test has {want.difference(own[0])}" if want is not None and own and own[0] else ""
+            fix = f"; run risjam test --run {run_dir} {want.test_options()}" if want is not None else ""
+            raise RisjamError(f"{run_dir}: no complete test with the protocol settings of {same[0].path.name}'s"
+                              f"{why}{fix}")
         seeds = set(config["profile"]["seeds"])
         for other in [*same, *(a for a, k in added if k == key)]:
             common = seeds & set(other.config["profile"]["seeds"])
