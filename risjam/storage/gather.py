@@ -20,9 +20,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-import dataclasses
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
@@ -78,7 +77,7 @@ class ProtocolSettings:
 
     def difference(self, other: "ProtocolSettings") -> str:
         """The first setting in which ``other`` differs from these, as "name other (not self)"; "" if none."""
-        for f in dataclasses.fields(self):
+        for f in fields(self):
             mine, theirs = getattr(self, f.name), getattr(other, f.name)
             if mine != theirs:
                 return f"{f.name} {_plain(theirs)} (not {_plain(mine)})"
@@ -396,11 +395,11 @@ def add_seeds(results: str | os.PathLike, run_dirs: Sequence[str | os.PathLike],
         want = next((ProtocolSettings.read(r.test_dir) for r in same if r.test_dir is not None), None)
         test = pick_test(run_dir, want, complete_only=True)  # the run's test with its system's protocol settings
         if test is None:
-            own = [ProtocolSettings.read(d) for d in tests_of(run_dir) if (d / DONE).is_file()]
-            why = f": its test has {want.difference(own[0])}" if want is not None and own and own[0] else ""
-            fix = f"; run risjam test --run {run_dir} {want.test_options()}" if want is not None else ""
+            # want is set here (without it any complete test would do, and one exists)
+            have = ProtocolSettings.read(pick_test(run_dir, complete_only=True))
+            why = f": its test has {want.difference(have)}" if have is not None else ""
             raise RisjamError(f"{run_dir}: no complete test with the protocol settings of {same[0].path.name}'s"
-                              f"{why}{fix}")
+                              f"{why}; run risjam test --run {run_dir} {want.test_options()}")
         seeds = set(config["profile"]["seeds"])
         for other in [*same, *(a for a, k in added if k == key)]:
             common = seeds & set(other.config["profile"]["seeds"])
