@@ -12,6 +12,8 @@ episodes, the saturation of all action components and of the accelerations; and 
 recorded it (``timing.json``: training and test seconds of the whole ensemble, so equal for its seeds).
 :func:`ablation_summary` gives per (point, T) the mean over seeds with a Welch 95 % t CI and the contrast with the
 paper's point decided by the verdict rule (Welch's 95 % t CI on per-seed means, ``statistics.welch_contrast``).
+The same tables compare each committed pair of :data:`PAIRS` (a point and one change of it, on its own schedule:
+the envelope pair and the DDPG remedy at 3 x 1500, the remedy again on the paper's 5 x 3000).
 """
 
 from __future__ import annotations
@@ -175,8 +177,16 @@ ENVELOPE_POINTS = (("… +γ 0.997, scale", COMMITTED_POINTS[-1][1]),
 REMEDY_DIR = "sensitivity/ddpg-remedy"
 REMEDY_POINTS = (("DDPG N=40, project", "sensitivity/envelope-pair/runs/ddpg-N40/envelope_rule=project"),
                  ("… + pre-activation penalty 1.0", f"{REMEDY_DIR}/runs/ddpg-N40/pre_activation_weight=1.0"))
+#: the remedy on the paper schedule (5 seeds x 3000, seeds 0-4): each DDPG of the project tree (the paper learner
+#: under "project") and the same system trained with the penalty, tested at the tree's durations
+REMEDY_PAPER_DIR = "sensitivity/ddpg-remedy-paper"
+REMEDY_PAPER_PAIRS = tuple(
+    (f"{REMEDY_PAPER_DIR}/{system}", ((f"{label}, project (paper learner)", f"project/runs/{system}"),
+                                      ("… + pre-activation penalty 1.0",
+                                       f"{REMEDY_PAPER_DIR}/runs/{system}/pre_activation_weight=1.0")), ())
+    for system, label in (("ddpg-N20", "DDPG N=20"), ("ddpg-N40", "DDPG N=40")))
 #: the committed pairs: (directory of their tables, points, scenario keys they may differ in)
-PAIRS = ((ENVELOPE_DIR, ENVELOPE_POINTS, ("envelope_rule",)), (REMEDY_DIR, REMEDY_POINTS, ()))
+PAIRS = ((ENVELOPE_DIR, ENVELOPE_POINTS, ("envelope_rule",)), (REMEDY_DIR, REMEDY_POINTS, ()), *REMEDY_PAPER_PAIRS)
 
 
 def write_committed(results: str | Path) -> list[Path]:

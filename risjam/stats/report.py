@@ -377,6 +377,12 @@ _PAIR_TEXT = {
         "A saturation remedy for DDPG (sensitivity/ddpg-remedy, DDPG N=40 under \"project\", 3 seeds × 1500)",
         "DDPG N=40 under envelope_rule = \"project\" (the envelope pair's point) and the same with the actor's "
         "pre-activation penalty λ (1/B) Σ ||x||² at λ = 1 (learner option pre_activation_weight)"),
+    **{f"sensitivity/ddpg-remedy-paper/ddpg-N{n}": (
+        f"The saturation remedy on the paper schedule (sensitivity/ddpg-remedy-paper, DDPG N={n} under \"project\", "
+        "5 seeds × 3000)",
+        f"The project tree's DDPG N={n} (the paper learner under envelope_rule = \"project\", seeds 0–4) and the "
+        "same system, seeds and schedule with the actor's pre-activation penalty at λ = 1; the per-seed rows at "
+        "T = 30 s", (30.0,)) for n in (20, 40)},
 }
 
 
@@ -388,8 +394,10 @@ def pair_markdown(results: str | Path, where: str) -> str:
     base = Path(results) / where
     if not (has_table(base / "ablation.csv") and has_table(base / "ablation_summary.csv")):
         return ""
-    heading, sentence = _PAIR_TEXT[where]
+    heading, sentence, *shown = _PAIR_TEXT[where]  # shown: the durations of the per-seed rows (default: all)
     per, summ = read_table(base / "ablation.csv", ABLATION), read_table(base / "ablation_summary.csv", ABLATION_SUMMARY)
+    if shown:
+        per = per[per.duration_s.isin(shown[0])]
     seeds = [[r.point, r.seed, f"{r.duration_s:g}", f"{r.rate:.3f}", f"{r.reached:.2f}", f"{r.median_distance_m:.1f}",
               f"{r.frozen_share:.2f}", f"{r.accel_saturation_last100:.2f}"] for r in per.itertuples(index=False)]
     return (f"\n### {heading}\n\n{sentence}; vs first: rate − the first point's, Welch 95 % CI, p and verdict.\n\n"
